@@ -1,0 +1,30 @@
+"""parl: learning planning abstractions from language, with a Rust beam-search planner.
+
+``parl.load(path)`` opens a model bundle as a :class:`Planner`; ``planner.plan(observation, goal)``
+returns a :class:`Plan` of abstract actions. ``parl.plan(observation, goal, model=path)`` does both.
+"""
+
+from __future__ import annotations
+
+from parl.actions import AbstractAction, ActionSchema
+from parl.errors import (
+    BundleError,
+    DatasetError,
+    InputError,
+    ModelError,
+    ParlError,
+    SchemaError,
+    UnknownWordError,
+)
+
+__all__ = [
+    "AbstractAction",
+    "ActionSchema",
+    "BundleError",
+    "DatasetError",
+    "InputError",
+    "ModelError",
+    "ParlError",
+    "SchemaError",
+    "UnknownWordError",
+]
