@@ -1,1 +1,19 @@
-pub fn x(){}
+//! parl-core: beam search over learned planning abstractions.
+//!
+//! An [`ActionSchema`] enumerates the abstract action space; a [`Model`] scores (latent, action)
+//! pairs for feasibility and rolls latents forward; [`plan`] and [`plan_batch`] run the
+//! min-feasibility beam search. With the `onnx` feature, [`onnx::OnnxModel`] runs a trained
+//! bundle's graphs in ONNX Runtime.
+
+pub mod error;
+pub mod model;
+#[cfg(feature = "onnx")]
+pub mod onnx;
+pub mod schema;
+pub mod search;
+pub mod testing;
+
+pub use error::{Error, Result};
+pub use model::{Model, PairBatch};
+pub use schema::{ActionSchema, GoalPattern};
+pub use search::{Plan, Query, SearchConfig, Stats, plan, plan_batch};

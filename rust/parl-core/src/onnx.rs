@@ -1,0 +1,449 @@
+//! The ONNX Runtime model: a bundle's encoder, feasibility and transition graphs.
+//!
+//! ONNX Runtime is loaded at run time from an absolute path (the `onnxruntime` Python wheel ships
+//! `capi/libonnxruntime.so.*`); nothing is downloaded or linked at build time. Loading a bundle
+//! checks every graph's input and output names, dtypes and shapes against the manifest.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
+
+use ort::environment::Environment;
+use ort::session::Session;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::value::{TensorElementType, TensorRef, ValueType};
+use serde::Deserialize;
+
+use crate::error::{Error, Result};
+use crate::model::{Model, PairBatch};
+use crate::schema::ActionSchema;
+
+/// The bundle format this crate reads.
+pub const BUNDLE_FORMAT: &str = "parl-bundle/1";
+
+static RUNTIME: OnceLock<std::result::Result<(PathBuf, Environment), String>> = OnceLock::new();
+
+/// Load ONNX Runtime from `library` (an absolute path to `libonnxruntime.so*`), once per process.
+/// Later calls return the first call's outcome.
+pub fn init_runtime(library: &Path) -> Result<()> {
+    let runtime = RUNTIME.get_or_init(|| {
+        if !library.is_absolute() {
+            return Err(format!(
+                "the ONNX Runtime library path must be absolute, got {}",
+                library.display()
+            ));
+        }
+        if !library.is_file() {
+            return Err(format!("no ONNX Runtime library at {}", library.display()));
+        }
+        let env = ort::init_from(library)
+            .map_err(|e| format!("cannot load ONNX Runtime from {}: {e}", library.display()))?
+            .with_name("parl")
+            .build()
+            .map_err(|e| format!("cannot start ONNX Runtime: {e}"))?;
+        Ok((library.to_path_buf(), env))
+    });
+    runtime
+        .as_ref()
+        .map(|_| ())
+        .map_err(|e| Error::Bundle(e.clone()))
+}
+
+fn environment() -> Result<&'static Environment> {
+    match RUNTIME.get() {
+        Some(Ok((_, env))) => Ok(env),
+        Some(Err(e)) => Err(Error::Bundle(e.clone())),
+        None => Err(Error::Bundle(
+            "ONNX Runtime is not loaded: call init_runtime(path to libonnxruntime.so*) first"
+                .into(),
+        )),
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+struct GraphIo {
+    file: String,
+    inputs: Vec<String>,
+    outputs: Vec<String>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+struct Graphs {
+    encoder: GraphIo,
+    feasibility: GraphIo,
+    transition: GraphIo,
+}
+
+/// The fields of `manifest.json` that the planner needs.
+#[derive(Debug, Clone, Deserialize)]
+pub struct Manifest {
+    /// Format version, [`BUNDLE_FORMAT`].
+    pub format: String,
+    /// The domain the model was trained on (`babyai`, `kitchen`, ...).
+    pub domain: String,
+    /// The action schema (JSON).
+    pub schema: serde_json::Value,
+    /// Shape of one observation.
+    pub observation_shape: Vec<usize>,
+    /// Shape of one latent state.
+    pub latent_shape: Vec<usize>,
+    /// Objects per observation for object-centric models (the object-mask length), else none.
+    pub num_objects: Option<usize>,
+    graphs: Graphs,
+}
+
+/// Session settings.
+#[derive(Debug, Clone)]
+pub struct SessionOptions {
+    /// Intra-op threads per graph (0 = ONNX Runtime's default).
+    pub threads: usize,
+}
+
+impl Default for SessionOptions {
+    fn default() -> Self {
+        Self { threads: 1 }
+    }
+}
+
+/// A loaded bundle: the manifest, the schema and the three graphs.
+pub struct OnnxModel {
+    manifest: Manifest,
+    schema: ActionSchema,
+    encoder: Mutex<Session>,
+    feasibility: Mutex<Session>,
+    transition: Mutex<Session>,
+    latent_len: usize,
+    mask_len: usize,
+    observation_len: usize,
+}
+
+fn product(shape: &[usize]) -> usize {
+    shape.iter().product()
+}
+
+impl OnnxModel {
+    /// Load and validate the bundle in `dir`.
+    pub fn load(dir: &Path, options: &SessionOptions) -> Result<Self> {
+        let env = environment()?;
+        let path = dir.join("manifest.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            Error::Bundle(format!(
+                "cannot read the bundle manifest {}: {e}",
+                path.display()
+            ))
+        })?;
+        let manifest: Manifest = serde_json::from_str(&text).map_err(|e| {
+            Error::Bundle(format!(
+                "{} is not a valid bundle manifest: {e}",
+                path.display()
+            ))
+        })?;
+        if manifest.format != BUNDLE_FORMAT {
+            return Err(Error::Bundle(format!(
+                "bundle format {:?}; this version of parl reads {BUNDLE_FORMAT:?}",
+                manifest.format
+            )));
+        }
+        let schema = ActionSchema::from_value(&manifest.schema)?;
+        let open = |io: &GraphIo| -> Result<Session> {
+            let file = dir.join(&io.file);
+            if !file.is_file() {
+                return Err(Error::Bundle(format!(
+                    "the bundle has no {} (named in its manifest)",
+                    file.display()
+                )));
+            }
+            let fail = |e: String| Error::Bundle(format!("cannot load {}: {e}", file.display()));
+            let mut builder = Session::builder(env).map_err(|e| fail(e.to_string()))?;
+            builder = builder
+                .with_optimization_level(GraphOptimizationLevel::Level3)
+                .map_err(|e| fail(e.to_string()))?
+                .with_intra_threads(options.threads)
+                .map_err(|e| fail(e.to_string()))?
+                .with_intra_op_spinning(false)
+                .map_err(|e| fail(e.to_string()))?;
+            builder
+                .commit_from_file(&file)
+                .map_err(|e| fail(e.to_string()))
+        };
+        let encoder = open(&manifest.graphs.encoder)?;
+        let feasibility = open(&manifest.graphs.feasibility)?;
+        let transition = open(&manifest.graphs.transition)?;
+
+        let k = schema.max_tokens();
+        let obs = &manifest.observation_shape;
+        let lat = &manifest.latent_shape;
+        let n = manifest.num_objects;
+        let mask_input = n.map(|n| ("object_mask", TensorElementType::Bool, vec![n]));
+        let mut enc_in = vec![("observation", TensorElementType::Float32, obs.clone())];
+        let mut pair_in = vec![("latent", TensorElementType::Float32, lat.clone())];
+        enc_in.extend(mask_input.clone());
+        pair_in.extend(mask_input);
+        pair_in.push(("action", TensorElementType::Int64, vec![k]));
+        check_graph(
+            "encoder",
+            &encoder,
+            &manifest.graphs.encoder,
+            &enc_in,
+            &[("latent", lat.clone())],
+        )?;
+        check_graph(
+            "feasibility",
+            &feasibility,
+            &manifest.graphs.feasibility,
+            &pair_in,
+            &[("feasibility", vec![])],
+        )?;
+        check_graph(
+            "transition",
+            &transition,
+            &manifest.graphs.transition,
+            &pair_in,
+            &[("next_latent", lat.clone())],
+        )?;
+        Ok(Self {
+            latent_len: product(lat),
+            mask_len: n.unwrap_or(0),
+            observation_len: product(obs),
+            manifest,
+            schema,
+            encoder: Mutex::new(encoder),
+            feasibility: Mutex::new(feasibility),
+            transition: Mutex::new(transition),
+        })
+    }
+
+    /// The bundle's manifest.
+    pub fn manifest(&self) -> &Manifest {
+        &self.manifest
+    }
+
+    /// The bundle's action schema.
+    pub fn schema(&self) -> &ActionSchema {
+        &self.schema
+    }
+
+    /// Values per observation.
+    pub fn observation_len(&self) -> usize {
+        self.observation_len
+    }
+
+    /// Encode `n` observations (and their object masks) into latents.
+    pub fn encode(&self, observations: &[f32], masks: &[bool], n: usize) -> Result<Vec<f32>> {
+        if observations.len() != n * self.observation_len || masks.len() != n * self.mask_len {
+            return Err(Error::Input(format!(
+                "{n} observations need {} values and {} mask values, got {} and {}",
+                n * self.observation_len,
+                n * self.mask_len,
+                observations.len(),
+                masks.len()
+            )));
+        }
+        let mut shape = vec![n];
+        shape.extend(&self.manifest.observation_shape);
+        let mut session = self.encoder.lock().map_err(|_| poisoned())?;
+        let obs = tensor(&shape, observations)?;
+        let out = if self.mask_len > 0 {
+            let mask = tensor(&[n, self.mask_len], masks)?;
+            session.run(ort::inputs!["observation" => obs, "object_mask" => mask])
+        } else {
+            session.run(ort::inputs!["observation" => obs])
+        }
+        .map_err(|e| Error::Model(format!("the encoder failed: {e}")))?;
+        extract(&out["latent"], n * self.latent_len, "encoder")
+    }
+
+    fn run_pairs(
+        &self,
+        which: &Mutex<Session>,
+        output: &str,
+        b: &PairBatch<'_>,
+    ) -> Result<Vec<f32>> {
+        let mut lshape = vec![b.n];
+        lshape.extend(&self.manifest.latent_shape);
+        let k = self.schema.max_tokens();
+        let latent = tensor(&lshape, b.latents)?;
+        let action = tensor(&[b.n, k], b.actions)?;
+        let mut session = which.lock().map_err(|_| poisoned())?;
+        let out = if self.mask_len > 0 {
+            let mask = tensor(&[b.n, self.mask_len], b.masks)?;
+            session.run(ort::inputs!["latent" => latent, "object_mask" => mask, "action" => action])
+        } else {
+            session.run(ort::inputs!["latent" => latent, "action" => action])
+        }
+        .map_err(|e| Error::Model(format!("the {output} graph failed: {e}")))?;
+        let width = if output == "feasibility" {
+            1
+        } else {
+            self.latent_len
+        };
+        extract(&out[output], b.n * width, output)
+    }
+}
+
+fn poisoned() -> Error {
+    Error::Model("a model session was poisoned by an earlier failure".into())
+}
+
+fn tensor<'a, T>(shape: &[usize], data: &'a [T]) -> Result<TensorRef<'a, T>>
+where
+    T: ort::value::PrimitiveTensorElementType + Clone + std::fmt::Debug + 'static,
+{
+    TensorRef::from_array_view((shape.to_vec(), data)).map_err(|e| {
+        Error::Input(format!(
+            "cannot build an input tensor of shape {shape:?}: {e}"
+        ))
+    })
+}
+
+fn extract(value: &ort::value::DynValue, expected: usize, graph: &str) -> Result<Vec<f32>> {
+    let (_, data) = value
+        .try_extract_tensor::<f32>()
+        .map_err(|e| Error::Model(format!("the {graph} graph returned no float tensor: {e}")))?;
+    if data.len() != expected {
+        return Err(Error::Model(format!(
+            "the {graph} graph returned {} values, expected {expected}",
+            data.len()
+        )));
+    }
+    Ok(data.to_vec())
+}
+
+fn element_name(t: TensorElementType) -> &'static str {
+    match t {
+        TensorElementType::Float32 => "float32",
+        TensorElementType::Int64 => "int64",
+        TensorElementType::Bool => "bool",
+        _ => "another type",
+    }
+}
+
+type Expected = (&'static str, TensorElementType, Vec<usize>);
+
+/// Check a graph's signature: names as the manifest says and as the contract fixes, dtypes, and
+/// every non-batch dimension either dynamic or equal to the manifest's.
+fn check_graph(
+    graph: &str,
+    session: &Session,
+    io: &GraphIo,
+    inputs: &[Expected],
+    outputs: &[(&'static str, Vec<usize>)],
+) -> Result<()> {
+    let expected_in: Vec<&str> = inputs.iter().map(|e| e.0).collect();
+    if io.inputs != expected_in {
+        return Err(Error::Bundle(format!(
+            "the manifest lists {graph} inputs {:?}; a bundle of this kind has {expected_in:?}",
+            io.inputs
+        )));
+    }
+    let expected_out: Vec<&str> = outputs.iter().map(|e| e.0).collect();
+    if io.outputs != expected_out {
+        return Err(Error::Bundle(format!(
+            "the manifest lists {graph} outputs {:?}; expected {expected_out:?}",
+            io.outputs
+        )));
+    }
+    let actual_in: Vec<&str> = session.inputs().iter().map(|o| o.name()).collect();
+    let mut sorted_actual = actual_in.clone();
+    let mut sorted_expected = expected_in.clone();
+    sorted_actual.sort_unstable();
+    sorted_expected.sort_unstable();
+    if sorted_actual != sorted_expected {
+        return Err(Error::Bundle(format!(
+            "{}: the graph takes inputs {actual_in:?} but the manifest says {expected_in:?}",
+            io.file
+        )));
+    }
+    for (name, ty, shape) in inputs {
+        let outlet = session
+            .inputs()
+            .iter()
+            .find(|o| o.name() == *name)
+            .expect("checked");
+        check_value(&io.file, name, outlet.dtype(), Some(*ty), shape)?;
+    }
+    for (name, shape) in outputs {
+        let outlet = session
+            .outputs()
+            .iter()
+            .find(|o| o.name() == *name)
+            .ok_or_else(|| {
+                Error::Bundle(format!("{}: the graph has no output {name:?}", io.file))
+            })?;
+        check_value(
+            &io.file,
+            name,
+            outlet.dtype(),
+            Some(TensorElementType::Float32),
+            shape,
+        )?;
+    }
+    Ok(())
+}
+
+fn check_value(
+    file: &str,
+    name: &str,
+    dtype: &ValueType,
+    ty: Option<TensorElementType>,
+    shape: &[usize],
+) -> Result<()> {
+    let ValueType::Tensor {
+        ty: actual,
+        shape: dims,
+        ..
+    } = dtype
+    else {
+        return Err(Error::Bundle(format!("{file}: {name:?} is not a tensor")));
+    };
+    if let Some(ty) = ty
+        && *actual != ty
+    {
+        return Err(Error::Bundle(format!(
+            "{file}: {name:?} is {}, expected {}",
+            element_name(*actual),
+            element_name(ty)
+        )));
+    }
+    let dims: Vec<i64> = dims.iter().copied().collect();
+    // A feasibility output may be [batch] or [batch, 1].
+    let inner: &[i64] = if dims.is_empty() { &[] } else { &dims[1..] };
+    let inner: Vec<i64> = if shape.is_empty() && inner == [1] {
+        vec![]
+    } else {
+        inner.to_vec()
+    };
+    let fits = inner.len() == shape.len()
+        && inner
+            .iter()
+            .zip(shape)
+            .all(|(&d, &s)| d < 0 || d as usize == s);
+    if !fits {
+        return Err(Error::Bundle(format!(
+            "{file}: {name:?} has shape {dims:?} but the manifest implies [batch, {}]",
+            shape
+                .iter()
+                .map(|s| s.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    Ok(())
+}
+
+impl Model for OnnxModel {
+    fn latent_len(&self) -> usize {
+        self.latent_len
+    }
+
+    fn mask_len(&self) -> usize {
+        self.mask_len
+    }
+
+    fn feasibility(&self, batch: &PairBatch<'_>) -> Result<Vec<f32>> {
+        self.run_pairs(&self.feasibility, "feasibility", batch)
+    }
+
+    fn transition(&self, batch: &PairBatch<'_>) -> Result<Vec<f32>> {
+        self.run_pairs(&self.transition, "next_latent", batch)
+    }
+}

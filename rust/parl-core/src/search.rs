@@ -1,0 +1,545 @@
+//! Beam search over the abstract action space with min-feasibility scoring.
+//!
+//! At each depth every (beam node, action) pair is scored by the feasibility model, in batches of
+//! at most `max_batch`; a child's score is `min(parent score, feasibility)`. A child whose action
+//! satisfies the goal is a finished candidate; of the others the best `beam_width` survive, and
+//! only they are rolled forward by the transition model. Ties break by (parent's beam position,
+//! action index). The result is the best finished plan: among those scoring at least
+//! `accept_threshold` the shortest (then the highest score), otherwise the highest score (then
+//! the shortest). A sequence scoring 0 holds a certainly infeasible step and is no plan. Many roots can be searched together so that their model calls share batches.
+
+use std::cmp::Ordering;
+use std::time::Instant;
+
+use crate::error::{Error, Result};
+use crate::model::{Model, PairBatch};
+
+/// Search settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SearchConfig {
+    /// Unfinished children kept per depth.
+    pub beam_width: usize,
+    /// Maximum plan length.
+    pub horizon: usize,
+    /// Most pairs per model call.
+    pub max_batch: usize,
+    /// Plans scoring at least this are accepted, shortest first.
+    pub accept_threshold: f32,
+    /// Expand every depth up to the horizon even when no deeper plan can change the result
+    /// (the result is the same either way; this only costs time).
+    pub exhaustive: bool,
+}
+
+impl Default for SearchConfig {
+    fn default() -> Self {
+        Self {
+            beam_width: 16,
+            horizon: 8,
+            max_batch: 256,
+            accept_threshold: 0.5,
+            exhaustive: false,
+        }
+    }
+}
+
+impl SearchConfig {
+    /// Reject settings that cannot describe a search.
+    pub fn validate(&self) -> Result<()> {
+        if self.beam_width == 0 {
+            return Err(Error::Input("beam_width must be at least 1, got 0".into()));
+        }
+        if self.horizon == 0 {
+            return Err(Error::Input("horizon must be at least 1, got 0".into()));
+        }
+        if self.max_batch == 0 {
+            return Err(Error::Input("max_batch must be at least 1, got 0".into()));
+        }
+        if !(0.0..=1.0).contains(&self.accept_threshold) {
+            return Err(Error::Input(format!(
+                "accept_threshold must be in [0, 1], got {}",
+                self.accept_threshold
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// One search: a root latent, its object mask, the goal and the actions excluded at the root.
+#[derive(Debug, Clone, Copy)]
+pub struct Query<'a> {
+    /// The root's latent (`model.latent_len()` values).
+    pub latent: &'a [f32],
+    /// The root's object mask (`model.mask_len()` values; empty when the model takes none).
+    pub mask: &'a [bool],
+    /// `goal[i]` is true when action `i` satisfies the goal.
+    pub goal: &'a [bool],
+    /// Actions never chosen as the first step (e.g. one that just failed).
+    pub exclude: &'a [usize],
+}
+
+/// What a search cost.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Stats {
+    /// Feasibility evaluations (pairs scored).
+    pub evaluations: u64,
+    /// Transition evaluations (children rolled forward).
+    pub transitions: u64,
+    /// Deepest depth expanded.
+    pub depth: usize,
+    /// Seconds inside model calls (this root's share of shared batches).
+    pub model_seconds: f64,
+    /// Wall seconds of the call that made the plan.
+    pub total_seconds: f64,
+    /// Sizes of the feasibility batches this root took part in.
+    pub feasibility_batches: Vec<usize>,
+    /// Sizes of the transition batches this root took part in.
+    pub transition_batches: Vec<usize>,
+}
+
+/// A search result. `actions` is empty when no sequence reaching the goal was found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// Action indices, first step first.
+    pub actions: Vec<usize>,
+    /// Feasibility of each step.
+    pub scores: Vec<f32>,
+    /// The plan's score: the minimum step feasibility (0 when no plan was found).
+    pub score: f32,
+    /// Search statistics.
+    pub stats: Stats,
+}
+
+impl Plan {
+    /// Whether a plan reaching the goal was found.
+    pub fn found(&self) -> bool {
+        !self.actions.is_empty()
+    }
+
+    /// Whether the plan scores at least `threshold`.
+    pub fn accepted(&self, threshold: f32) -> bool {
+        self.found() && self.score >= threshold
+    }
+}
+
+const ROOT: u32 = u32::MAX;
+
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    parent: u32,
+    action: u32,
+    feasibility: f32,
+    score: f32,
+    depth: u32,
+}
+
+/// The state of one root's search between depths.
+struct Search<'q> {
+    query: Query<'q>,
+    nodes: Vec<Node>,
+    beam: Vec<u32>,
+    /// Scores of the beam nodes (the root's is 1).
+    beam_scores: Vec<f32>,
+    /// `beam.len() * latent_len` latents of the beam nodes.
+    beam_latents: Vec<f32>,
+    root_actions: Vec<u32>,
+    finished: Vec<u32>,
+    done: bool,
+    stats: Stats,
+}
+
+/// A pair to evaluate: which search, which beam position, which action.
+#[derive(Debug, Clone, Copy)]
+struct PairRef {
+    search: u32,
+    slot: u32,
+    action: u32,
+}
+
+impl<'q> Search<'q> {
+    fn new(query: Query<'q>, num_actions: usize) -> Self {
+        let root_actions = (0..num_actions as u32)
+            .filter(|a| !query.exclude.contains(&(*a as usize)))
+            .collect();
+        Self {
+            query,
+            nodes: Vec::new(),
+            beam: vec![ROOT],
+            beam_scores: vec![1.0],
+            beam_latents: query.latent.to_vec(),
+            root_actions,
+            finished: Vec::new(),
+            done: false,
+            stats: Stats::default(),
+        }
+    }
+
+    fn push(&mut self, node: Node) -> u32 {
+        self.nodes.push(node);
+        (self.nodes.len() - 1) as u32
+    }
+
+    fn best_finished(&self, threshold: f32) -> Option<u32> {
+        let key = |id: &u32| {
+            let n = &self.nodes[*id as usize];
+            (n.score >= threshold, n)
+        };
+        // Finished nodes are in discovery order; `min_by` keeps the first of equals.
+        self.finished.iter().copied().min_by(|a, b| {
+            let (accept_a, na) = key(a);
+            let (accept_b, nb) = key(b);
+            accept_b.cmp(&accept_a).then_with(|| {
+                if accept_a {
+                    na.depth.cmp(&nb.depth).then(nb.score.total_cmp(&na.score))
+                } else {
+                    nb.score.total_cmp(&na.score).then(na.depth.cmp(&nb.depth))
+                }
+            })
+        })
+    }
+
+    fn plan(&self, threshold: f32) -> Plan {
+        let mut actions = Vec::new();
+        let mut scores = Vec::new();
+        let mut score = 0.0;
+        if let Some(mut id) = self.best_finished(threshold) {
+            score = self.nodes[id as usize].score;
+            while id != ROOT {
+                let n = &self.nodes[id as usize];
+                actions.push(n.action as usize);
+                scores.push(n.feasibility);
+                id = n.parent;
+            }
+            actions.reverse();
+            scores.reverse();
+        }
+        Plan {
+            actions,
+            scores,
+            score,
+            stats: self.stats.clone(),
+        }
+    }
+}
+
+/// Plan from one root.
+pub fn plan(
+    model: &dyn Model,
+    token_table: &[i64],
+    config: &SearchConfig,
+    query: Query<'_>,
+) -> Result<Plan> {
+    Ok(plan_batch(model, token_table, config, &[query])?.remove(0))
+}
+
+/// Plan from many roots at once; their model calls share batches. Each plan equals the one
+/// [`plan`] makes for its root alone.
+pub fn plan_batch(
+    model: &dyn Model,
+    token_table: &[i64],
+    config: &SearchConfig,
+    queries: &[Query<'_>],
+) -> Result<Vec<Plan>> {
+    let start = Instant::now();
+    config.validate()?;
+    let num_actions = queries.first().map_or(0, |q| q.goal.len());
+    if num_actions == 0 && !queries.is_empty() {
+        return Err(Error::Input("the action space is empty".into()));
+    }
+    if token_table.len() % num_actions.max(1) != 0 || token_table.len() / num_actions.max(1) == 0 {
+        return Err(Error::Input(format!(
+            "token table of {} ids does not hold {num_actions} actions",
+            token_table.len()
+        )));
+    }
+    let k = token_table.len() / num_actions.max(1);
+    let (latent_len, mask_len) = (model.latent_len(), model.mask_len());
+    for (i, q) in queries.iter().enumerate() {
+        check_query(q, i, latent_len, mask_len, num_actions)?;
+    }
+
+    let mut searches: Vec<Search> = queries
+        .iter()
+        .map(|q| Search::new(*q, num_actions))
+        .collect();
+    let mut batcher = Batcher::new(latent_len, k, config.max_batch);
+    let all_actions: Vec<u32> = (0..num_actions as u32).collect();
+
+    for depth in 1..=config.horizon {
+        // Feasibility of every (beam node, action) pair of every active search.
+        let mut pairs = Vec::new();
+        for (si, s) in searches.iter_mut().enumerate().filter(|(_, s)| !s.done) {
+            s.stats.depth = depth;
+            let actions = if depth == 1 {
+                &s.root_actions
+            } else {
+                &all_actions
+            };
+            for slot in 0..s.beam.len() as u32 {
+                pairs.extend(actions.iter().map(|&action| PairRef {
+                    search: si as u32,
+                    slot,
+                    action,
+                }));
+            }
+        }
+        if pairs.is_empty() {
+            break;
+        }
+        let feas = batcher.run(model, Kind::Feasibility, &pairs, &mut searches, token_table)?;
+
+        // Score, collect finished candidates, keep the best unfinished children.
+        let mut survivors = Vec::new();
+        let mut start_pair = 0;
+        for (si, s) in searches.iter_mut().enumerate() {
+            let count = pairs[start_pair..]
+                .iter()
+                .take_while(|p| p.search as usize == si)
+                .count();
+            if count == 0 {
+                continue;
+            }
+            let range = start_pair..start_pair + count;
+            start_pair += count;
+            s.stats.evaluations += count as u64;
+            let mut open: Vec<(f32, usize)> = Vec::new();
+            for p in range {
+                let (pair, f) = (pairs[p], feas[p]);
+                if f.is_nan() || !(0.0..=1.0).contains(&f) {
+                    return Err(Error::Model(format!(
+                        "the feasibility model returned {f} for action {}; expected a \
+                         probability in [0, 1]",
+                        pair.action
+                    )));
+                }
+                let score = s.beam_scores[pair.slot as usize].min(f);
+                if s.query.goal[pair.action as usize] {
+                    if score <= 0.0 {
+                        continue; // a certainly infeasible step: not a plan
+                    }
+                    let parent = s.beam[pair.slot as usize];
+                    let id = s.push(Node {
+                        parent,
+                        action: pair.action,
+                        feasibility: f,
+                        score,
+                        depth: depth as u32,
+                    });
+                    s.finished.push(id);
+                } else {
+                    open.push((score, p));
+                }
+            }
+            let by_rank = |a: &(f32, usize), b: &(f32, usize)| -> Ordering {
+                b.0.total_cmp(&a.0).then(a.1.cmp(&b.1))
+            };
+            if open.len() > config.beam_width {
+                open.select_nth_unstable_by(config.beam_width - 1, by_rank);
+                open.truncate(config.beam_width);
+            }
+            open.sort_unstable_by(by_rank);
+
+            let accepted = s
+                .finished
+                .iter()
+                .any(|&id| s.nodes[id as usize].score >= config.accept_threshold);
+            let best = s
+                .finished
+                .iter()
+                .map(|&id| s.nodes[id as usize].score)
+                .fold(0.0, f32::max);
+            let hopeless = open.first().is_none_or(|&(top, _)| top <= best);
+            if depth == config.horizon
+                || open.is_empty()
+                || (!config.exhaustive && (accepted || hopeless))
+            {
+                s.done = true;
+                continue;
+            }
+            for &(score, p) in &open {
+                let pair = pairs[p];
+                let parent = s.beam[pair.slot as usize];
+                let id = s.push(Node {
+                    parent,
+                    action: pair.action,
+                    feasibility: feas[p],
+                    score,
+                    depth: depth as u32,
+                });
+                survivors.push((pair, id, score));
+            }
+        }
+        if survivors.is_empty() {
+            break;
+        }
+
+        // Roll only the survivors forward.
+        let refs: Vec<PairRef> = survivors.iter().map(|s| s.0).collect();
+        let next = batcher.run(model, Kind::Transition, &refs, &mut searches, token_table)?;
+        let mut offset = 0;
+        for (si, s) in searches.iter_mut().enumerate() {
+            let mine: Vec<usize> = (offset..survivors.len())
+                .take_while(|&i| survivors[i].0.search as usize == si)
+                .collect();
+            if mine.is_empty() {
+                continue;
+            }
+            offset += mine.len();
+            s.stats.transitions += mine.len() as u64;
+            s.beam = mine.iter().map(|&i| survivors[i].1).collect();
+            s.beam_scores = mine.iter().map(|&i| survivors[i].2).collect();
+            s.beam_latents.clear();
+            for &i in &mine {
+                s.beam_latents
+                    .extend_from_slice(&next[i * latent_len..(i + 1) * latent_len]);
+            }
+        }
+    }
+
+    let total = start.elapsed().as_secs_f64();
+    Ok(searches
+        .iter_mut()
+        .map(|s| {
+            s.stats.total_seconds = total;
+            s.plan(config.accept_threshold)
+        })
+        .collect())
+}
+
+fn check_query(
+    q: &Query<'_>,
+    i: usize,
+    latent_len: usize,
+    mask_len: usize,
+    num_actions: usize,
+) -> Result<()> {
+    if q.latent.len() != latent_len {
+        return Err(Error::Input(format!(
+            "root {i}: latent has {} values, the model expects {latent_len}",
+            q.latent.len()
+        )));
+    }
+    if q.mask.len() != mask_len {
+        return Err(Error::Input(format!(
+            "root {i}: object mask has {} values, the model expects {mask_len}",
+            q.mask.len()
+        )));
+    }
+    if q.goal.len() != num_actions {
+        return Err(Error::Input(format!(
+            "root {i}: goal mask has {} entries, the action space has {num_actions}",
+            q.goal.len()
+        )));
+    }
+    if !q.goal.iter().any(|&g| g) {
+        return Err(Error::Input(format!(
+            "root {i}: the goal matches no action"
+        )));
+    }
+    if let Some(&bad) = q.exclude.iter().find(|&&a| a >= num_actions) {
+        return Err(Error::Input(format!(
+            "root {i}: excluded action {bad} is outside the action space of {num_actions}"
+        )));
+    }
+    Ok(())
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Kind {
+    Feasibility,
+    Transition,
+}
+
+/// Packs pairs into model batches of at most `max_batch`, reusing its buffers.
+struct Batcher {
+    latent_len: usize,
+    k: usize,
+    max_batch: usize,
+    latents: Vec<f32>,
+    masks: Vec<bool>,
+    actions: Vec<i64>,
+}
+
+impl Batcher {
+    fn new(latent_len: usize, k: usize, max_batch: usize) -> Self {
+        Self {
+            latent_len,
+            k,
+            max_batch,
+            latents: Vec::new(),
+            masks: Vec::new(),
+            actions: Vec::new(),
+        }
+    }
+
+    /// Evaluate `pairs` (grouped by search, in order) and return the outputs in the same order:
+    /// one feasibility each, or `latent_len` values each.
+    fn run(
+        &mut self,
+        model: &dyn Model,
+        kind: Kind,
+        pairs: &[PairRef],
+        searches: &mut [Search<'_>],
+        token_table: &[i64],
+    ) -> Result<Vec<f32>> {
+        let width = if kind == Kind::Feasibility {
+            1
+        } else {
+            self.latent_len
+        };
+        let mut out = Vec::with_capacity(pairs.len() * width);
+        for chunk in pairs.chunks(self.max_batch) {
+            self.latents.clear();
+            self.masks.clear();
+            self.actions.clear();
+            for p in chunk {
+                let s = &searches[p.search as usize];
+                let at = p.slot as usize * self.latent_len;
+                self.latents
+                    .extend_from_slice(&s.beam_latents[at..at + self.latent_len]);
+                self.masks.extend_from_slice(s.query.mask);
+                let a = p.action as usize * self.k;
+                self.actions.extend_from_slice(&token_table[a..a + self.k]);
+            }
+            let batch = PairBatch {
+                latents: &self.latents,
+                masks: &self.masks,
+                actions: &self.actions,
+                n: chunk.len(),
+            };
+            let t = Instant::now();
+            let values = match kind {
+                Kind::Feasibility => model.feasibility(&batch)?,
+                Kind::Transition => model.transition(&batch)?,
+            };
+            let seconds = t.elapsed().as_secs_f64();
+            if values.len() != chunk.len() * width {
+                return Err(Error::Model(format!(
+                    "the {} model returned {} values for {} pairs; expected {}",
+                    if kind == Kind::Feasibility {
+                        "feasibility"
+                    } else {
+                        "transition"
+                    },
+                    values.len(),
+                    chunk.len(),
+                    chunk.len() * width
+                )));
+            }
+            out.extend_from_slice(&values);
+            // Apportion the call's time and record its size for each search in it.
+            let mut i = 0;
+            while i < chunk.len() {
+                let si = chunk[i].search;
+                let n = chunk[i..].iter().take_while(|p| p.search == si).count();
+                let stats = &mut searches[si as usize].stats;
+                stats.model_seconds += seconds * n as f64 / chunk.len() as f64;
+                match kind {
+                    Kind::Feasibility => stats.feasibility_batches.push(chunk.len()),
+                    Kind::Transition => stats.transition_batches.push(chunk.len()),
+                }
+                i += n;
+            }
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,362 @@
+//! Beam search on rule-based models whose optimal plans are known.
+
+use parl_core::testing::{Constant, KeyDoorChain, ZeroCost, babyai_schema, kitchen_schema};
+use parl_core::{ActionSchema, Error, GoalPattern, Plan, Query, SearchConfig, plan, plan_batch};
+
+fn words(schema: &ActionSchema, plan: &Plan) -> Vec<String> {
+    plan.actions
+        .iter()
+        .map(|&a| schema.words(a).join(" "))
+        .collect()
+}
+
+fn index(schema: &ActionSchema, verb: &str, words: &[&str]) -> usize {
+    let mask = schema.goal_mask(&GoalPattern::new(verb, &[words])).unwrap();
+    assert_eq!(mask.iter().filter(|&&m| m).count(), 1);
+    mask.iter().position(|&m| m).unwrap()
+}
+
+fn chain(doors: usize, infeasible: f32) -> KeyDoorChain {
+    KeyDoorChain {
+        doors,
+        infeasible,
+        distractor: 0.8,
+    }
+}
+
+fn run(
+    model: &KeyDoorChain,
+    goal: (&str, &[&str]),
+    config: &SearchConfig,
+    exclude: &[usize],
+) -> Plan {
+    let schema = babyai_schema();
+    let mask = schema
+        .goal_mask(&GoalPattern::new(goal.0, &[goal.1]))
+        .unwrap();
+    let root = model.root();
+    let q = Query {
+        latent: &root,
+        mask: &[],
+        goal: &mask,
+        exclude,
+    };
+    plan(model, schema.token_table(), config, q).unwrap()
+}
+
+fn config(beam_width: usize, horizon: usize) -> SearchConfig {
+    SearchConfig {
+        beam_width,
+        horizon,
+        ..SearchConfig::default()
+    }
+}
+
+#[test]
+fn finds_the_optimal_key_door_chain() {
+    let schema = babyai_schema();
+    let p = run(
+        &chain(3, 0.05),
+        ("open", &["blue", "door"]),
+        &config(4, 8),
+        &[],
+    );
+    assert_eq!(
+        words(&schema, &p),
+        [
+            "pick-up red key",
+            "open red door",
+            "pick-up green key",
+            "open green door",
+            "pick-up blue key",
+            "open blue door"
+        ]
+    );
+    let min = p.scores.iter().copied().fold(f32::INFINITY, f32::min);
+    assert_eq!(p.score, min, "score = min feasibility");
+    assert!((p.score - 0.88).abs() < 1e-6);
+    assert!(p.accepted(0.5));
+}
+
+#[test]
+fn respects_the_horizon() {
+    let p = run(
+        &chain(3, 0.0),
+        ("open", &["blue", "door"]),
+        &config(8, 5),
+        &[],
+    );
+    assert!(
+        !p.found(),
+        "a 6-step goal has no plan within 5 steps: {p:?}"
+    );
+    assert!(p.stats.depth <= 5);
+    // With a small infeasibility the best sequence within 5 steps is returned, unaccepted.
+    let p = run(
+        &chain(3, 0.05),
+        ("open", &["blue", "door"]),
+        &config(8, 5),
+        &[],
+    );
+    assert!(p.found() && p.actions.len() <= 5 && !p.accepted(0.5));
+    assert!((p.score - 0.05).abs() < 1e-6);
+}
+
+#[test]
+fn no_plan_when_the_goal_is_unreachable() {
+    // Only two doors exist; the blue door never opens.
+    let p = run(
+        &chain(2, 0.0),
+        ("open", &["blue", "door"]),
+        &config(16, 8),
+        &[],
+    );
+    assert!(!p.found());
+    assert_eq!(p.score, 0.0);
+    assert!(p.actions.is_empty() && p.scores.is_empty());
+}
+
+#[test]
+fn ties_break_by_action_index_and_repeat() {
+    let schema = babyai_schema();
+    // Red key, ball and box all score 0.9: the first in enumeration order wins.
+    let m = KeyDoorChain {
+        distractor: 0.9,
+        ..chain(3, 0.05)
+    };
+    let p = run(&m, ("pick-up", &["red"]), &config(4, 3), &[]);
+    assert_eq!(words(&schema, &p), ["pick-up red key"]);
+    // Longer sequences tie with the shortest (distractors also score 0.9); the shortest wins,
+    // and repeated searches return the same plan.
+    let p = run(&m, ("open", &["red", "door"]), &config(16, 6), &[]);
+    assert_eq!(words(&schema, &p), ["pick-up red key", "open red door"]);
+    for _ in 0..5 {
+        let q = run(&m, ("open", &["red", "door"]), &config(16, 6), &[]);
+        assert_eq!((&q.actions, &q.scores), (&p.actions, &p.scores));
+    }
+    // Masking the winner at the root gives the next in order.
+    let red_key = index(&schema, "pick-up", &["red", "key"]);
+    let p = run(&m, ("pick-up", &["red"]), &config(4, 3), &[red_key]);
+    assert_eq!(words(&schema, &p), ["pick-up red ball"]);
+}
+
+#[test]
+fn masked_root_actions_are_never_chosen() {
+    let schema = babyai_schema();
+    let m = chain(3, 0.05);
+    let red_key = index(&schema, "pick-up", &["red", "key"]);
+    for beam in [1, 2, 4, 16] {
+        let p = run(
+            &m,
+            ("open", &["green", "door"]),
+            &config(beam, 8),
+            &[red_key],
+        );
+        assert!(p.found());
+        assert_ne!(
+            p.actions[0],
+            red_key,
+            "beam {beam}: {:?}",
+            words(&schema, &p)
+        );
+    }
+    // The key is still fetched, after a first step that is not the masked one.
+    let p = run(&m, ("open", &["green", "door"]), &config(16, 8), &[red_key]);
+    assert_eq!(p.actions.len(), 5);
+    assert!(p.actions[1..].contains(&red_key));
+}
+
+#[test]
+fn shortest_accepted_plan_wins_over_a_higher_scoring_longer_one() {
+    // Infeasible actions score 0.6 >= threshold 0.5: opening the red door at once (0.6) is
+    // accepted and shorter than fetching the key first (0.9, 0.9).
+    let schema = babyai_schema();
+    let p = run(
+        &chain(3, 0.6),
+        ("open", &["red", "door"]),
+        &config(4, 4),
+        &[],
+    );
+    assert_eq!(words(&schema, &p), ["open red door"]);
+    // Above the threshold's reach, the highest score wins.
+    let strict = SearchConfig {
+        accept_threshold: 0.95,
+        ..config(4, 4)
+    };
+    let p = run(&chain(3, 0.6), ("open", &["red", "door"]), &strict, &[]);
+    assert_eq!(words(&schema, &p), ["pick-up red key", "open red door"]);
+}
+
+fn zero_cost_queries(
+    n: usize,
+    latent_len: usize,
+    actions: usize,
+) -> (Vec<Vec<f32>>, Vec<Vec<bool>>) {
+    let latents = (0..n).map(|i| vec![i as f32 * 0.37; latent_len]).collect();
+    let goals = (0..n)
+        .map(|i| (0..actions).map(|a| a == (i * 7) % actions).collect())
+        .collect();
+    (latents, goals)
+}
+
+#[test]
+fn early_stopping_and_exhaustive_search_agree() {
+    for schema in [babyai_schema(), kitchen_schema()] {
+        let model = ZeroCost { latent_len: 8 };
+        let (latents, goals) = zero_cost_queries(20, 8, schema.num_actions());
+        for (l, g) in latents.iter().zip(&goals) {
+            let q = Query {
+                latent: l,
+                mask: &[],
+                goal: g,
+                exclude: &[],
+            };
+            for threshold in [0.0, 0.5, 0.9, 1.0] {
+                let base = SearchConfig {
+                    accept_threshold: threshold,
+                    ..config(8, 5)
+                };
+                let full = SearchConfig {
+                    exhaustive: true,
+                    ..base.clone()
+                };
+                let a = plan(&model, schema.token_table(), &base, q).unwrap();
+                let b = plan(&model, schema.token_table(), &full, q).unwrap();
+                assert_eq!((&a.actions, &a.scores), (&b.actions, &b.scores));
+                assert!(a.stats.evaluations <= b.stats.evaluations);
+            }
+        }
+    }
+}
+
+#[test]
+fn plan_batch_equals_plans_made_one_by_one() {
+    let schema = kitchen_schema();
+    let model = ZeroCost { latent_len: 8 };
+    let (latents, goals) = zero_cost_queries(12, 8, schema.num_actions());
+    let excludes: Vec<Vec<usize>> = (0..12)
+        .map(|i| if i % 3 == 0 { vec![i] } else { vec![] })
+        .collect();
+    let queries: Vec<Query> = (0..12)
+        .map(|i| Query {
+            latent: &latents[i],
+            mask: &[],
+            goal: &goals[i],
+            exclude: &excludes[i],
+        })
+        .collect();
+    let cfg = SearchConfig {
+        max_batch: 100,
+        accept_threshold: 0.97,
+        ..config(6, 4)
+    };
+    let together = plan_batch(&model, schema.token_table(), &cfg, &queries).unwrap();
+    for (q, t) in queries.iter().zip(&together) {
+        let alone = plan(&model, schema.token_table(), &cfg, *q).unwrap();
+        assert_eq!(
+            (&alone.actions, &alone.scores, alone.score),
+            (&t.actions, &t.scores, t.score)
+        );
+        assert_eq!(alone.stats.evaluations, t.stats.evaluations);
+    }
+    assert!(
+        together
+            .iter()
+            .all(|p| p.stats.feasibility_batches.iter().all(|&b| b <= 100))
+    );
+}
+
+#[test]
+fn only_survivors_are_rolled_forward() {
+    let schema = kitchen_schema();
+    let model = ZeroCost { latent_len: 4 };
+    let (latents, goals) = zero_cost_queries(1, 4, schema.num_actions());
+    let q = Query {
+        latent: &latents[0],
+        mask: &[],
+        goal: &goals[0],
+        exclude: &[],
+    };
+    let cfg = SearchConfig {
+        exhaustive: true,
+        ..config(32, 6)
+    };
+    let p = plan(&model, schema.token_table(), &cfg, q).unwrap();
+    assert_eq!(p.stats.depth, 6);
+    assert_eq!(p.stats.evaluations, 360 + 5 * 32 * 360);
+    assert_eq!(
+        p.stats.transitions,
+        5 * 32,
+        "beam_width per depth, none at the last depth"
+    );
+}
+
+#[test]
+fn bad_settings_and_models_are_errors() {
+    let schema = babyai_schema();
+    let m = chain(3, 0.05);
+    let root = m.root();
+    let goal = schema
+        .goal_mask(&GoalPattern::new("open", &[&["red", "door"]]))
+        .unwrap();
+    let q = Query {
+        latent: &root,
+        mask: &[],
+        goal: &goal,
+        exclude: &[],
+    };
+    let t = schema.token_table();
+    for (cfg, needle) in [
+        (config(0, 4), "beam_width"),
+        (config(4, 0), "horizon"),
+        (
+            SearchConfig {
+                max_batch: 0,
+                ..config(4, 4)
+            },
+            "max_batch",
+        ),
+        (
+            SearchConfig {
+                accept_threshold: f32::NAN,
+                ..config(4, 4)
+            },
+            "accept_threshold",
+        ),
+    ] {
+        match plan(&m, t, &cfg, q) {
+            Err(Error::Input(msg)) => assert!(msg.contains(needle), "{msg}"),
+            other => panic!("expected an input error, got {other:?}"),
+        }
+    }
+    let short = vec![0.0; 3];
+    let bad = Query {
+        latent: &short,
+        ..q
+    };
+    assert!(matches!(
+        plan(&m, t, &config(4, 4), bad),
+        Err(Error::Input(_))
+    ));
+    let nowhere = vec![false; 24];
+    assert!(matches!(
+        plan(
+            &m,
+            t,
+            &config(4, 4),
+            Query {
+                goal: &nowhere,
+                ..q
+            }
+        ),
+        Err(Error::Input(_))
+    ));
+    let one = vec![0.0];
+    for value in [f32::NAN, 1.5, -0.1] {
+        let model = Constant { value };
+        match plan(&model, t, &config(4, 4), Query { latent: &one, ..q }) {
+            Err(Error::Model(msg)) => assert!(msg.contains("feasibility"), "{msg}"),
+            other => panic!("expected a model error for {value}, got {other:?}"),
+        }
+    }
+}
