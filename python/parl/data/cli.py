@@ -1,0 +1,109 @@
+"""``parl data``: dataset info and demonstration collection (registered by ``parl.cli``)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from parl.errors import ParlError
+
+app = typer.Typer(help="Demonstration datasets: collect them, inspect them.", no_args_is_help=True)
+
+
+def _fail(exc: ParlError) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(2)
+
+
+@app.command()
+def info(
+    path: Annotated[Path, typer.Argument(help="dataset directory or shard file")],
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+) -> None:
+    """Counts, plan-length histogram and feasible/infeasible ratio of a dataset."""
+    from parl.data.dataset import Dataset
+
+    try:
+        with Dataset(path, partial=True) as ds:
+            data = ds.info()
+            expected = ds.meta.get("num_shards")
+    except ParlError as exc:
+        _fail(exc)
+        return
+    if as_json:
+        typer.echo(json.dumps(data, indent=2))
+        return
+    shards = f"{data['shards']}" + (f" of {expected}" if expected else "")
+    typer.echo(f"{data['path']}: {data['setting']}, {shards} shards")
+    for key in (
+        "trajectories",
+        "successful_trajectories",
+        "failure_trajectories",
+        "abstract_actions",
+        "low_level_steps",
+    ):
+        typer.echo(f"  {key.replace('_', ' ')}: {data[key]}")
+    typer.echo(
+        f"  feasible/infeasible actions: {data['feasible']}/{data['infeasible']}"
+        f" ({data['feasible_ratio']:.3f} feasible)"
+    )
+    for key in ("plan_length_histogram", "executed_length_histogram"):
+        hist = data[key]
+        total = sum(hist.values()) or 1
+        typer.echo(f"  {key.replace('_', ' ')}:")
+        for length, count in hist.items():
+            typer.echo(f"    {length:>2}: {count:>8} ({count / total:6.1%})")
+
+
+@app.command()
+def collect(
+    setting: Annotated[str, typer.Argument(help="key-door, all-objects or two-corridors")],
+    out: Annotated[Path, typer.Argument(help="dataset directory (resumed if it exists)")],
+    num: Annotated[int, typer.Option("--num", "-n", help="number of trajectories")] = 1000,
+    workers: Annotated[int, typer.Option("--workers", "-w")] = 2,
+    seed: Annotated[int, typer.Option(help="trajectory j uses seed + j")] = 0,
+    failure_prob: Annotated[float, typer.Option(help="share of failure trajectories")] = 0.2,
+    shard_size: Annotated[int, typer.Option(help="trajectories per shard")] = 1000,
+    split: Annotated[
+        str | None, typer.Option(help="paper split as SPLIT/PART, e.g. longer-steps/train")
+    ] = None,
+    min_plan_length: Annotated[int | None, typer.Option()] = None,
+    max_plan_length: Annotated[int | None, typer.Option()] = None,
+    withhold: Annotated[list[str] | None, typer.Option(help="e.g. 'red key' (repeatable)")] = None,
+    require: Annotated[list[str] | None, typer.Option(help="goal must name one of these")] = None,
+    quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
+) -> None:
+    """Collect demonstrations (planner + oracle controller) on N worker processes."""
+    from parl.data.collect import CollectConfig
+    from parl.data.collect import collect as run
+    from parl.envs.babyai import split_options
+
+    try:
+        options: dict = {}
+        if split:
+            name, _, part = split.partition("/")
+            options.update(split_options(name, part))
+        for key, value in (
+            ("min_plan_length", min_plan_length),
+            ("max_plan_length", max_plan_length),
+            ("withhold", withhold),
+            ("require", require),
+        ):
+            if value:
+                options[key] = value
+        config = CollectConfig(setting, num, seed, failure_prob, shard_size, options)
+        start = time.perf_counter()
+        run(out, config, workers=workers, progress=not quiet)
+        elapsed = time.perf_counter() - start
+    except ParlError as exc:
+        _fail(exc)
+        return
+    typer.echo(f"collected {out} in {elapsed:.1f} s")
+
+
+if __name__ == "__main__":
+    app()
