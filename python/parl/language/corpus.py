@@ -97,10 +97,28 @@ def _items(path: Path) -> Iterator[tuple[Any, str]]:
         yield item, f"{path}[{i}]"
 
 
+def _dataset_formulas(path: Path) -> list[Formula]:
+    """A ``parl.data`` dataset: each recorded abstract action, and each parsed instruction."""
+    try:
+        from parl.data.dataset import Dataset
+    except ImportError as exc:
+        raise DatasetError(f"{path}: reading datasets needs parl[babyai] ({exc})") from exc
+    with Dataset(path) as ds:
+        formulas = [Formula.from_actions([ds.schema.decode(row)]) for row in ds.column("action")]
+        for i, text in enumerate(ds.column("instruction")):
+            text = text.decode() if isinstance(text, bytes) else str(text)
+            formulas.append(_formula_of(text, f"{path} instruction {i}"))
+    return formulas
+
+
 def read_formulas(path: str | Path) -> list[Formula]:
     """Formulas from a ``.json`` list (or ``{"instructions": [...]}``) or a ``.jsonl`` file; each
-    item an instruction string, a formula in JSON form, or ``{"formula"|"instruction": ...}``."""
+    item an instruction string, a formula in JSON form, or ``{"formula"|"instruction": ...}``.
+    A dataset directory (with ``meta.json``) or ``.h5`` shard of :mod:`parl.data` gives its
+    recorded abstract actions and its instructions."""
     path = Path(path)
+    if (path / "meta.json").is_file() or (path.is_file() and path.suffix in (".h5", ".hdf5")):
+        return _dataset_formulas(path)
     if not path.is_file():
         raise DatasetError(f"no such file: {path}")
     return [_formula_of(item, where) for item, where in _items(path)]

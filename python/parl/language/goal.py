@@ -17,11 +17,14 @@ from parl.language.formula import Formula, to_action_symbol
 from parl.language.grammar import parse
 
 
+def _namings(lexicon: lx.Lexicon) -> list[tuple[str, str]]:
+    """(family, verb) pairs of the lexicon's naming and the default one."""
+    pairs = [*lexicon.verb_names.items(), *lx.DEFAULT_VERB_NAMES.items()]
+    return list(dict.fromkeys((fam, to_action_symbol(name)) for (fam, _), name in pairs))
+
+
 def _family(verb: str, lexicon: lx.Lexicon) -> str | None:
-    for (family, _), name in lexicon.verb_names.items():
-        if to_action_symbol(name) == verb:
-            return family
-    return None
+    return next((fam for fam, name in _namings(lexicon) if name == verb), None)
 
 
 def _display_args(action: AbstractAction) -> list[list[str]]:
@@ -39,12 +42,11 @@ def fit_to_schema(
     names = {v.name: len(v.slots) for v in schema.verbs}
     if action.verb not in names:
         family = _family(action.verb, lexicon)
-        fits = sorted(
-            to_action_symbol(name)
-            for (fam, _), name in lexicon.verb_names.items()
-            if fam == family and names.get(to_action_symbol(name), -1) >= len(action.args)
-        )
-        fits = list(dict.fromkeys(fits))
+        fits = [
+            name
+            for fam, name in _namings(lexicon)
+            if fam == family and names.get(name, -1) >= len(action.args)
+        ]
         if family is not None and len(fits) == 1:
             display = _display_args(action)
             display += [[] for _ in range(names[fits[0]] - len(display))]
