@@ -2,6 +2,8 @@
 
 ``parl.load(path)`` opens a model bundle as a :class:`Planner`; ``planner.plan(observation, goal)``
 returns a :class:`Plan` of abstract actions. ``parl.plan(observation, goal, model=path)`` does both.
+A goal is an :class:`AbstractAction` (possibly a pattern with open slots), a word list, token ids
+or a sentence.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from parl.errors import (
     SchemaError,
     UnknownWordError,
 )
+from parl.planner import Plan, Planner, SearchSettings, load, plan
 
 __all__ = [
     "AbstractAction",
@@ -25,6 +28,11 @@ __all__ = [
     "InputError",
     "ModelError",
     "ParlError",
+    "Plan",
+    "Planner",
     "SchemaError",
+    "SearchSettings",
     "UnknownWordError",
+    "load",
+    "plan",
 ]

@@ -37,13 +37,11 @@ class AbstractAction:
 
     verb: str
     args: tuple[frozenset[str], ...]
-    _display: tuple[tuple[str, ...], ...] = field(
-        default=(), compare=False, hash=False, repr=False
-    )
+    _display: tuple[tuple[str, ...], ...] = field(default=(), compare=False, hash=False, repr=False)
 
     @classmethod
     def of(cls, verb: str, *args: str | Iterable[str]) -> AbstractAction:
-        """Build from words, keeping their order for printing: ``AbstractAction.of("pick-up", "red key")``."""
+        """Build from words, kept in order for printing: ``of("pick-up", "red key")``."""
         ordered = tuple(_as_concepts(a) for a in args)
         return cls(verb, tuple(frozenset(a) for a in ordered), ordered)
 
@@ -159,7 +157,9 @@ class ActionSchema:
         return {
             "vocabulary": list(self.vocabulary),
             "categories": [{"name": c, "values": list(v)} for c, v in self.categories],
-            "verbs": [{"name": v.name, "slots": [s.to_json() for s in v.slots]} for v in self.verbs],
+            "verbs": [
+                {"name": v.name, "slots": [s.to_json() for s in v.slots]} for v in self.verbs
+            ],
             "max_tokens": self.max_tokens,
         }
 

@@ -1,7 +1,7 @@
 """The exceptions parl raises; all derive from :class:`ParlError`.
 
-The Rust core raises the same classes (``parl._core`` maps its error kinds onto them), so callers catch
-one hierarchy whichever side found the problem.
+The Rust core raises the same classes (``parl._core`` maps its error kinds onto them), so
+callers catch one hierarchy whichever side found the problem.
 """
 
 from __future__ import annotations

@@ -245,7 +245,9 @@ pub fn plan_batch(
     if num_actions == 0 && !queries.is_empty() {
         return Err(Error::Input("the action space is empty".into()));
     }
-    if token_table.len() % num_actions.max(1) != 0 || token_table.len() / num_actions.max(1) == 0 {
+    if !token_table.len().is_multiple_of(num_actions.max(1))
+        || token_table.len() / num_actions.max(1) == 0
+    {
         return Err(Error::Input(format!(
             "token table of {} ids does not hold {num_actions} actions",
             token_table.len()

@@ -1,1 +1,309 @@
+//! `parl._core`: the Python binding of parl-core. A thin conversion layer: numpy arrays in and
+//! out, the GIL released while planning, every error raised as the matching `parl.errors` class
+//! and no panic crossing into Python.
 
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::Path;
+
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
+use parl_core::onnx::{OnnxModel, SessionOptions, init_runtime as core_init};
+use parl_core::{Error, GoalPattern, Model, Query, SearchConfig};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList, PyType};
+
+/// Raise `err` as the `parl.errors` class of its kind.
+fn to_py(py: Python<'_>, err: Error) -> PyErr {
+    let (class, msg) = match err {
+        Error::Schema(m) => ("SchemaError", m),
+        Error::Input(m) => ("InputError", m),
+        Error::Bundle(m) => ("BundleError", m),
+        Error::Model(m) => ("ModelError", m),
+    };
+    match py
+        .import("parl.errors")
+        .and_then(|m| m.getattr(class))
+        .and_then(|c| c.cast_into::<PyType>().map_err(PyErr::from))
+    {
+        Ok(cls) => PyErr::from_type(cls, msg),
+        Err(e) => e,
+    }
+}
+
+/// Run `f`, turning a panic into an `Error::Model` instead of unwinding into Python.
+fn guarded<T>(f: impl FnOnce() -> Result<T, Error>) -> Result<T, Error> {
+    catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|payload| {
+        let what = payload
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "unknown panic".into());
+        Err(Error::Model(format!(
+            "internal error in the planner: {what}"
+        )))
+    })
+}
+
+/// Load ONNX Runtime from the absolute path of a `libonnxruntime.so*`, once per process.
+#[pyfunction]
+fn init_runtime(py: Python<'_>, library: &str) -> PyResult<()> {
+    guarded(|| core_init(Path::new(library))).map_err(|e| to_py(py, e))
+}
+
+/// The search settings of one call.
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+struct Settings {
+    beam_width: usize,
+    horizon: usize,
+    max_batch: usize,
+    accept_threshold: f32,
+    exhaustive: bool,
+}
+
+impl From<Settings> for SearchConfig {
+    fn from(s: Settings) -> Self {
+        SearchConfig {
+            beam_width: s.beam_width,
+            horizon: s.horizon,
+            max_batch: s.max_batch,
+            accept_threshold: s.accept_threshold,
+            exhaustive: s.exhaustive,
+        }
+    }
+}
+
+/// A planner over one bundle. Thread-safe: searches from several threads share its sessions.
+#[pyclass(frozen, module = "parl._core")]
+struct Planner {
+    model: OnnxModel,
+    manifest_json: String,
+}
+
+fn plan_dict<'py>(
+    py: Python<'py>,
+    plan: &parl_core::Plan,
+    encode_seconds: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("actions", plan.actions.clone())?;
+    d.set_item("scores", plan.scores.clone())?;
+    d.set_item("score", plan.score)?;
+    let s = PyDict::new(py);
+    s.set_item("evaluations", plan.stats.evaluations)?;
+    s.set_item("transitions", plan.stats.transitions)?;
+    s.set_item("depth", plan.stats.depth)?;
+    s.set_item("model_seconds", plan.stats.model_seconds + encode_seconds)?;
+    s.set_item("encode_seconds", encode_seconds)?;
+    s.set_item("total_seconds", plan.stats.total_seconds + encode_seconds)?;
+    s.set_item(
+        "feasibility_batches",
+        plan.stats.feasibility_batches.clone(),
+    )?;
+    s.set_item("transition_batches", plan.stats.transition_batches.clone())?;
+    d.set_item("stats", s)?;
+    Ok(d)
+}
+
+impl Planner {
+    fn goal_masks(&self, goals: &[(String, Vec<Vec<String>>)]) -> Result<Vec<Vec<bool>>, Error> {
+        goals
+            .iter()
+            .map(|(verb, args)| {
+                self.model.schema().goal_mask(&GoalPattern {
+                    verb: verb.clone(),
+                    args: args.clone(),
+                })
+            })
+            .collect()
+    }
+
+    /// Search from `n` roots given as latents; returns the plans and the encoder's seconds.
+    fn search(
+        &self,
+        latents: &[f32],
+        masks: &[bool],
+        goals: &[Vec<bool>],
+        excludes: &[Vec<usize>],
+        config: &SearchConfig,
+    ) -> Result<Vec<parl_core::Plan>, Error> {
+        let (ll, ml) = (self.model.latent_len(), self.model.mask_len());
+        let queries: Vec<Query> = (0..goals.len())
+            .map(|i| Query {
+                latent: &latents[i * ll..(i + 1) * ll],
+                mask: &masks[i * ml..(i + 1) * ml],
+                goal: &goals[i],
+                exclude: &excludes[i],
+            })
+            .collect();
+        parl_core::plan_batch(
+            &self.model,
+            self.model.schema().token_table(),
+            config,
+            &queries,
+        )
+    }
+}
+
+fn check_rows(what: &str, rows: usize, expected: usize) -> Result<(), Error> {
+    if rows != expected {
+        return Err(Error::Input(format!(
+            "{what} has {rows} rows, expected {expected} (one per root)"
+        )));
+    }
+    Ok(())
+}
+
+#[pymethods]
+impl Planner {
+    #[new]
+    #[pyo3(signature = (bundle_dir, threads = 1))]
+    fn new(py: Python<'_>, bundle_dir: &str, threads: usize) -> PyResult<Self> {
+        let dir = Path::new(bundle_dir).to_path_buf();
+        let model = py
+            .detach(|| guarded(|| OnnxModel::load(&dir, &SessionOptions { threads })))
+            .map_err(|e| to_py(py, e))?;
+        let manifest_json = std::fs::read_to_string(dir.join("manifest.json"))
+            .map_err(|e| to_py(py, Error::Bundle(e.to_string())))?;
+        Ok(Self {
+            model,
+            manifest_json,
+        })
+    }
+
+    /// The manifest as loaded (JSON text).
+    #[getter]
+    fn manifest_json(&self) -> &str {
+        &self.manifest_json
+    }
+
+    /// Number of enumerated actions.
+    #[getter]
+    fn num_actions(&self) -> usize {
+        self.model.schema().num_actions()
+    }
+
+    /// `[num_actions, K]` token ids of every action.
+    fn token_table<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let k = self.model.schema().max_tokens();
+        let rows: Vec<Vec<i64>> = self
+            .model
+            .schema()
+            .token_table()
+            .chunks(k)
+            .map(<[i64]>::to_vec)
+            .collect();
+        Ok(PyArray2::from_vec2(py, &rows)?)
+    }
+
+    /// The goal mask over actions of a pattern `(verb, [[concept, ...], ...])`.
+    fn goal_mask<'py>(
+        &self,
+        py: Python<'py>,
+        verb: String,
+        args: Vec<Vec<String>>,
+    ) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        let mask = self
+            .goal_masks(&[(verb, args)])
+            .map_err(|e| to_py(py, e))?
+            .remove(0);
+        Ok(mask.into_pyarray(py))
+    }
+
+    /// Encode `[n, obs_len]` observations (with `[n, N]` masks for object models) to
+    /// `[n, latent_len]` latents.
+    #[pyo3(signature = (observations, masks = None))]
+    fn encode<'py>(
+        &self,
+        py: Python<'py>,
+        observations: PyReadonlyArray2<'py, f32>,
+        masks: Option<PyReadonlyArray2<'py, bool>>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let n = observations.as_array().shape()[0];
+        let obs = observations.as_array().as_standard_layout().into_owned();
+        let mask = masks.map(|m| m.as_array().as_standard_layout().into_owned());
+        let ll = self.model.latent_len();
+        let out = py
+            .detach(|| {
+                guarded(|| {
+                    let m = mask
+                        .as_ref()
+                        .map_or(&[][..], |m| m.as_slice().unwrap_or(&[]));
+                    self.model.encode(obs.as_slice().unwrap_or(&[]), m, n)
+                })
+            })
+            .map_err(|e| to_py(py, e))?;
+        let rows: Vec<Vec<f32>> = out.chunks(ll.max(1)).map(<[f32]>::to_vec).collect();
+        if rows.is_empty() {
+            return Ok(PyArray2::zeros(py, [0, ll], false));
+        }
+        Ok(PyArray2::from_vec2(py, &rows)?)
+    }
+
+    /// Plan from `n` roots. `observations` `[n, obs_len]` (or latents `[n, latent_len]` with
+    /// `from_latents`), `masks` `[n, N]` for object models, one goal `(verb, args)` and one list
+    /// of excluded first actions per root. Returns one dict per root.
+    #[pyo3(signature = (observations, masks, goals, excludes, settings, from_latents = false))]
+    #[allow(clippy::too_many_arguments)]
+    fn plan_batch<'py>(
+        &self,
+        py: Python<'py>,
+        observations: PyReadonlyArray2<'py, f32>,
+        masks: Option<PyReadonlyArray2<'py, bool>>,
+        goals: Vec<(String, Vec<Vec<String>>)>,
+        excludes: Vec<Vec<usize>>,
+        settings: Settings,
+        from_latents: bool,
+    ) -> PyResult<Bound<'py, PyList>> {
+        let n = observations.as_array().shape()[0];
+        let config: SearchConfig = settings.into();
+        let obs = observations.as_array().as_standard_layout().into_owned();
+        let mask = masks.map(|m| m.as_array().as_standard_layout().into_owned());
+        let (plans, encode_seconds) = py
+            .detach(|| {
+                guarded(|| {
+                    check_rows("goals", goals.len(), n)?;
+                    check_rows("excludes", excludes.len(), n)?;
+                    config.validate()?;
+                    let goal_masks = self.goal_masks(&goals)?;
+                    let masks = mask
+                        .as_ref()
+                        .map_or(&[][..], |m| m.as_slice().unwrap_or(&[]));
+                    let data = obs.as_slice().unwrap_or(&[]);
+                    let t = std::time::Instant::now();
+                    let latents = if from_latents {
+                        if data.len() != n * self.model.latent_len() {
+                            return Err(Error::Input(format!(
+                                "latents have {} values per root, the model expects {}",
+                                data.len() / n.max(1),
+                                self.model.latent_len()
+                            )));
+                        }
+                        data.to_vec()
+                    } else {
+                        self.model.encode(data, masks, n)?
+                    };
+                    let encode_seconds = if from_latents {
+                        0.0
+                    } else {
+                        t.elapsed().as_secs_f64()
+                    };
+                    let plans = self.search(&latents, masks, &goal_masks, &excludes, &config)?;
+                    Ok((plans, encode_seconds))
+                })
+            })
+            .map_err(|e| to_py(py, e))?;
+        let out = PyList::empty(py);
+        for p in &plans {
+            out.append(plan_dict(py, p, encode_seconds / n.max(1) as f64)?)?;
+        }
+        Ok(out)
+    }
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(init_runtime, m)?)?;
+    m.add_class::<Planner>()?;
+    m.add("BUNDLE_FORMAT", parl_core::onnx::BUNDLE_FORMAT)?;
+    Ok(())
+}

@@ -1,0 +1,140 @@
+"""A trained model on disk: ``manifest.json`` plus the encoder, feasibility and transition graphs.
+
+The manifest (format ``parl-bundle/1``) holds the domain, the action schema, the observation and
+latent shapes, the graphs' input and output names, the training config, data hashes and the
+export's parity figures. :func:`load_bundle` validates all of it against the ONNX files and fails
+with a message naming the problem.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from parl.actions import ActionSchema
+from parl.errors import BundleError
+
+FORMAT = "parl-bundle/1"
+GRAPHS = ("encoder", "feasibility", "transition")
+
+
+def graph_io(num_objects: int | None) -> dict[str, dict[str, list[str]]]:
+    """The input and output names each graph must have (the contract of DESIGN.md)."""
+    mask = ["object_mask"] if num_objects else []
+    return {
+        "encoder": {"inputs": ["observation", *mask], "outputs": ["latent"]},
+        "feasibility": {"inputs": ["latent", *mask, "action"], "outputs": ["feasibility"]},
+        "transition": {"inputs": ["latent", *mask, "action"], "outputs": ["next_latent"]},
+    }
+
+
+@dataclass(frozen=True)
+class Bundle:
+    """A validated bundle directory."""
+
+    path: Path
+    domain: str
+    schema: ActionSchema
+    observation_shape: tuple[int, ...]
+    latent_shape: tuple[int, ...]
+    num_objects: int | None
+    manifest: dict[str, Any] = field(repr=False)
+
+    def graph_path(self, name: str) -> Path:
+        return self.path / self.manifest["graphs"][name]["file"]
+
+
+def write_manifest(
+    directory: str | Path,
+    *,
+    domain: str,
+    schema: ActionSchema,
+    observation_shape: tuple[int, ...],
+    latent_shape: tuple[int, ...],
+    num_objects: int | None = None,
+    training: dict[str, Any] | None = None,
+    data: dict[str, Any] | None = None,
+    parity: dict[str, Any] | None = None,
+) -> Path:
+    """Write ``manifest.json`` atomically beside the three ``.onnx`` files."""
+    directory = Path(directory)
+    io = graph_io(num_objects)
+    manifest = {
+        "format": FORMAT,
+        "domain": domain,
+        "schema": schema.to_json(),
+        "max_tokens": schema.max_tokens,
+        "observation_shape": list(observation_shape),
+        "latent_shape": list(latent_shape),
+        "num_objects": num_objects,
+        "graphs": {g: {"file": f"{g}.onnx", **io[g]} for g in GRAPHS},
+        "training": training or {},
+        "data": data or {},
+        "parity": parity or {},
+    }
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".manifest.", suffix=".json")
+    with os.fdopen(fd, "w") as f:
+        json.dump(manifest, f, indent=2)
+    path = directory / "manifest.json"
+    os.replace(tmp, path)
+    return path
+
+
+def _require(manifest: dict[str, Any], key: str, path: Path) -> Any:
+    if key not in manifest:
+        raise BundleError(f"{path} has no {key!r} field; is it a parl bundle manifest?")
+    return manifest[key]
+
+
+def load_bundle(directory: str | Path, check_graphs: bool = True) -> Bundle:
+    """Read and validate a bundle; with ``check_graphs``, also open each ONNX file and compare
+    its signature with the manifest."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise BundleError(f"no bundle directory at {directory}")
+    path = directory / "manifest.json"
+    try:
+        manifest = json.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise BundleError(f"the bundle {directory} has no manifest.json") from exc
+    except json.JSONDecodeError as exc:
+        raise BundleError(f"{path} is not valid JSON: {exc}") from exc
+    fmt = _require(manifest, "format", path)
+    if fmt != FORMAT:
+        raise BundleError(f"bundle format {fmt!r}; this version of parl reads {FORMAT!r}")
+    schema = ActionSchema.from_json(_require(manifest, "schema", path))
+    num_objects = manifest.get("num_objects")
+    expected = graph_io(num_objects)
+    graphs = _require(manifest, "graphs", path)
+    for g in GRAPHS:
+        entry = graphs.get(g)
+        if entry is None:
+            raise BundleError(f"{path} names no {g} graph")
+        for key in ("inputs", "outputs"):
+            if entry.get(key) != expected[g][key]:
+                raise BundleError(
+                    f"the manifest lists {g} {key} {entry.get(key)}; a bundle of this kind has"
+                    f" {expected[g][key]}"
+                )
+        if not (directory / entry["file"]).is_file():
+            raise BundleError(
+                f"the bundle has no {directory / entry['file']} (named in its manifest)"
+            )
+    bundle = Bundle(
+        path=directory,
+        domain=_require(manifest, "domain", path),
+        schema=schema,
+        observation_shape=tuple(_require(manifest, "observation_shape", path)),
+        latent_shape=tuple(_require(manifest, "latent_shape", path)),
+        num_objects=num_objects,
+        manifest=manifest,
+    )
+    if check_graphs:
+        from parl.planning.onnx_model import OnnxModel
+
+        OnnxModel(bundle)  # opening validates every signature
+    return bundle

@@ -1,0 +1,1 @@
+"""Models: the learned state abstraction, transition and feasibility, and their ONNX export."""

@@ -1,0 +1,137 @@
+"""Export torch encoder / feasibility / transition modules to a parl bundle, checking parity.
+
+Each graph gets the contract's input and output names and a dynamic batch axis. After export the
+ONNX graphs are run on held-out inputs and compared with torch; the largest absolute difference of
+each graph goes in the manifest, and the export fails above ``tolerance``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from parl.actions import ActionSchema
+from parl.bundle import graph_io, load_bundle, write_manifest
+from parl.errors import BundleError
+
+
+def _export(module: torch.nn.Module, args: tuple, path: Path, inputs: list[str], output: str):
+    dynamic = {name: {0: "batch"} for name in [*inputs, output]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(
+            module,
+            args,
+            str(path),
+            input_names=inputs,
+            output_names=[output],
+            dynamic_axes=dynamic,
+            opset_version=17,
+            dynamo=False,
+        )
+
+
+def export_bundle(
+    directory: str | Path,
+    *,
+    encoder: torch.nn.Module,
+    feasibility: torch.nn.Module,
+    transition: torch.nn.Module,
+    schema: ActionSchema,
+    observation_shape: tuple[int, ...],
+    example_observations: np.ndarray,
+    domain: str,
+    num_objects: int | None = None,
+    example_masks: np.ndarray | None = None,
+    training: dict[str, Any] | None = None,
+    data: dict[str, Any] | None = None,
+    tolerance: float = 1e-4,
+    seed: int = 0,
+) -> Path:
+    """Write ``directory`` as a bundle of the three modules and return its path.
+
+    ``example_observations`` (at least 2, so that no dimension is frozen at 1) are the held-out
+    states the parity check runs on; each is paired with random actions of the schema.
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    if len(example_observations) < 2:
+        raise BundleError("export needs at least 2 example observations")
+    io = graph_io(num_objects)
+    for m in (encoder, feasibility, transition):
+        m.eval()
+    rng = np.random.default_rng(seed)
+    obs = torch.as_tensor(np.asarray(example_observations, dtype=np.float32))
+    masks = None if example_masks is None else torch.as_tensor(np.asarray(example_masks, bool))
+    extra = () if masks is None else (masks,)
+    table = np.asarray(schema.token_table, dtype=np.int64)
+    actions = torch.as_tensor(table[rng.integers(0, len(table), size=len(obs))])
+    with torch.no_grad():
+        latents = encoder(obs, *extra)
+        feas = feasibility(latents, *extra, actions)
+        nxt = transition(latents, *extra, actions)
+    latent_shape = tuple(latents.shape[1:])
+
+    _export(encoder, (obs, *extra), directory / "encoder.onnx", io["encoder"]["inputs"], "latent")
+    pair_args = (latents, *extra, actions)
+    _export(
+        feasibility,
+        pair_args,
+        directory / "feasibility.onnx",
+        io["feasibility"]["inputs"],
+        "feasibility",
+    )
+    _export(
+        transition,
+        pair_args,
+        directory / "transition.onnx",
+        io["transition"]["inputs"],
+        "next_latent",
+    )
+
+    write_manifest(
+        directory,
+        domain=domain,
+        schema=schema,
+        observation_shape=tuple(observation_shape),
+        latent_shape=latent_shape,
+        num_objects=num_objects,
+        training=training,
+        data=data,
+    )
+    from parl.planning.onnx_model import OnnxModel
+
+    model = OnnxModel(load_bundle(directory, check_graphs=False))
+    m = None if masks is None else masks.numpy()
+    lat_onnx = model.encode(obs.numpy(), m)
+    diffs = {
+        "encoder": float(np.abs(lat_onnx - latents.numpy()).max()),
+        "feasibility": float(
+            np.abs(
+                model.feasibility(latents.numpy(), actions.numpy(), m) - feas.numpy().reshape(-1)
+            ).max()
+        ),
+        "transition": float(
+            np.abs(model.transition(latents.numpy(), actions.numpy(), m) - nxt.numpy()).max()
+        ),
+    }
+    parity = {"max_abs_diff": diffs, "samples": len(obs), "tolerance": tolerance}
+    write_manifest(
+        directory,
+        domain=domain,
+        schema=schema,
+        observation_shape=tuple(observation_shape),
+        latent_shape=latent_shape,
+        num_objects=num_objects,
+        training=training,
+        data=data,
+        parity=parity,
+    )
+    worst = max(diffs.values())
+    if not worst <= tolerance:
+        raise BundleError(f"ONNX and torch disagree by {worst:.3g} (> {tolerance}): {diffs}")
+    return directory

@@ -1,0 +1,102 @@
+"""The reference beam search, in numpy: the specification the Rust core must reproduce exactly.
+
+Written eagerly and plainly: at each depth every (beam node, action) pair gets a feasibility *and*
+a next latent (batches of at most ``max_batch``, in pair order), then the children are pruned.
+Child score = min(parent score, feasibility); a child whose action satisfies the goal is a finished
+candidate (if its score is above 0); the ``beam_width`` best unfinished children survive, ranked by
+score, then pair order (parent's beam position, action index). The result: among finished plans
+scoring at least ``accept_threshold`` the shortest (then highest score), otherwise the highest
+score (then shortest); ties go to the first found. Unless ``exhaustive``, the search stops once no
+deeper plan can change that result.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+Batched = Callable[[np.ndarray, np.ndarray, np.ndarray | None], np.ndarray]
+
+
+@dataclass(frozen=True)
+class ReferenceResult:
+    actions: list[int]
+    scores: list[float]
+    score: float
+    evaluations: int
+    transitions: int
+
+
+def _chunked(fn: Batched, latents, actions, masks, max_batch: int) -> np.ndarray:
+    outs = []
+    for i in range(0, len(latents), max_batch):
+        m = None if masks is None else masks[i : i + max_batch]
+        outs.append(fn(latents[i : i + max_batch], actions[i : i + max_batch], m))
+    return np.concatenate(outs)
+
+
+def reference_plan(
+    feasibility: Batched,
+    transition: Batched,
+    token_table: np.ndarray,
+    latent: np.ndarray,
+    goal: np.ndarray,
+    *,
+    mask: np.ndarray | None = None,
+    exclude: tuple[int, ...] = (),
+    beam_width: int = 16,
+    horizon: int = 8,
+    max_batch: int = 256,
+    accept_threshold: float = 0.5,
+    exhaustive: bool = False,
+) -> ReferenceResult:
+    """Plan from one root latent; ``goal[i]`` says whether action ``i`` satisfies the goal."""
+    num_actions = len(token_table)
+    beam = [(np.float32(1.0), [], [], latent)]  # (score, actions, step scores, latent)
+    finished: list[tuple[np.float32, list[int], list[float]]] = []
+    evaluations = transitions = 0
+    for depth in range(1, horizon + 1):
+        allowed = [a for a in range(num_actions) if depth > 1 or a not in exclude]
+        pairs = [(b, a) for b in range(len(beam)) for a in allowed]
+        if not pairs:
+            break
+        latents = np.stack([beam[b][3] for b, _ in pairs]).astype(np.float32)
+        actions = token_table[[a for _, a in pairs]]
+        masks = None if mask is None else np.repeat(mask[None], len(pairs), axis=0)
+        feas = _chunked(feasibility, latents, actions, masks, max_batch)
+        evaluations += len(pairs)
+        last = depth == horizon
+        if not last:  # eager: every child rolled forward before pruning
+            nexts = _chunked(transition, latents, actions, masks, max_batch)
+            transitions += len(pairs)
+        children = []
+        for p, (b, a) in enumerate(pairs):
+            f = np.float32(feas[p])
+            if np.isnan(f) or not 0.0 <= f <= 1.0:
+                raise ValueError(f"feasibility {f} for action {a} is not a probability")
+            score = min(beam[b][0], f)
+            plan_actions, plan_scores = beam[b][1] + [a], beam[b][2] + [float(f)]
+            if goal[a]:
+                if score > 0:
+                    finished.append((score, plan_actions, plan_scores))
+            else:
+                children.append((score, p, plan_actions, plan_scores))
+        children.sort(key=lambda c: (-c[0], c[1]))
+        children = children[:beam_width]
+        accepted = any(s >= accept_threshold for s, _, _ in finished)
+        best = max([s for s, _, _ in finished], default=np.float32(0.0))
+        hopeless = not children or children[0][0] <= best
+        if last or not children or (not exhaustive and (accepted or hopeless)):
+            break
+        beam = [(s, acts, scs, nexts[p]) for s, p, acts, scs in children]
+    if not finished:
+        return ReferenceResult([], [], 0.0, evaluations, transitions)
+    accepted = [f for f in finished if f[0] >= accept_threshold]
+    if accepted:
+        best_plan = min(accepted, key=lambda f: (len(f[1]), -f[0]))
+    else:
+        best_plan = min(finished, key=lambda f: (-f[0], len(f[1])))
+    score, plan_actions, plan_scores = best_plan
+    return ReferenceResult(plan_actions, plan_scores, float(score), evaluations, transitions)

@@ -1,0 +1,128 @@
+"""Bad input gives a clear exception of the parl hierarchy, never a crash."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+import parl
+from parl import BundleError, InputError, ModelError, SchemaError, UnknownWordError
+from parl.bundle import load_bundle
+from parl.models.export import _export
+
+
+@pytest.fixture
+def grid_copy(grid_bundle, tmp_path):
+    return shutil.copytree(grid_bundle, tmp_path / "grid")
+
+
+@pytest.fixture(scope="module")
+def planner(grid_bundle):
+    return parl.load(grid_bundle)
+
+
+def obs(planner):
+    return np.zeros(planner.bundle.observation_shape, np.float32)
+
+
+def test_wrong_observation_shape_or_dtype(planner) -> None:
+    goal = parl.AbstractAction.of("open", "red door")
+    with pytest.raises(InputError, match=r"shape \(13, 13\).*expects \(13, 13, 4\)"):
+        planner.plan(np.zeros((13, 13), np.float32), goal)
+    with pytest.raises(InputError, match="dtype"):
+        planner.plan(np.full(planner.bundle.observation_shape, "a"), goal)
+    with pytest.raises(InputError, match="takes no object mask"):
+        planner.plan(obs(planner), goal, mask=np.ones(3, bool))
+
+
+def test_object_bundle_needs_a_mask(object_bundle) -> None:
+    planner = parl.load(object_bundle)
+    o = np.zeros(planner.bundle.observation_shape, np.float32)
+    with pytest.raises(InputError, match="object mask"):
+        planner.plan(o, planner.schema.actions[0])
+    with pytest.raises(InputError, match="object mask has 4 entries, expected 6"):
+        planner.plan(o, planner.schema.actions[0], mask=np.ones(4, bool))
+
+
+def test_bad_goals(planner) -> None:
+    with pytest.raises(UnknownWordError, match="'crimson'"):
+        planner.plan(obs(planner), parl.AbstractAction.of("pick-up", "crimson key"))
+    with pytest.raises(UnknownWordError, match="'fly'"):
+        planner.plan(obs(planner), ["fly", "red", "key"])
+    with pytest.raises(SchemaError, match="takes 1 argument"):
+        planner.plan(obs(planner), parl.AbstractAction.of("pick-up", "red", "key"))
+    with pytest.raises(SchemaError, match="outside the vocabulary"):
+        planner.plan(obs(planner), [1, 99])
+
+
+def test_bad_search_settings(planner) -> None:
+    goal = parl.AbstractAction.of("open", "red door")
+    with pytest.raises(InputError, match="beam_width must be at least 1"):
+        planner.plan(obs(planner), goal, beam_width=0)
+    with pytest.raises(InputError, match="horizon must be at least 1"):
+        planner.plan(obs(planner), goal, horizon=0)
+    with pytest.raises(InputError, match="unknown search settings"):
+        planner.plan(obs(planner), goal, beam=3)
+
+
+def test_bundle_missing_a_file(grid_copy) -> None:
+    (grid_copy / "transition.onnx").unlink()
+    with pytest.raises(BundleError, match="transition.onnx"):
+        parl.load(grid_copy)
+    (grid_copy / "manifest.json").unlink()
+    with pytest.raises(BundleError, match="no manifest.json"):
+        parl.load(grid_copy)
+    with pytest.raises(BundleError, match="no bundle directory"):
+        parl.load(grid_copy / "nowhere")
+
+
+def test_corrupt_onnx_file(grid_copy) -> None:
+    (grid_copy / "feasibility.onnx").write_bytes(b"not a model at all")
+    with pytest.raises(BundleError, match="feasibility.onnx"):
+        parl.load(grid_copy)
+    with pytest.raises(BundleError, match="feasibility.onnx"):
+        load_bundle(grid_copy)
+
+
+def edit_manifest(path, **changes) -> None:
+    m = json.loads((path / "manifest.json").read_text())
+    m.update(changes)
+    (path / "manifest.json").write_text(json.dumps(m))
+
+
+def test_manifest_that_disagrees_with_its_graphs(grid_copy) -> None:
+    edit_manifest(grid_copy, latent_shape=[16, 6, 6])
+    with pytest.raises(BundleError, match="latent"):
+        parl.load(grid_copy)  # the Rust core's check
+    with pytest.raises(BundleError, match="latent"):
+        load_bundle(grid_copy)  # the Python check
+    edit_manifest(grid_copy, latent_shape=[16, 7, 7], observation_shape=[13, 13, 3])
+    with pytest.raises(BundleError, match="observation"):
+        parl.load(grid_copy)
+    edit_manifest(grid_copy, observation_shape=[13, 13, 4], format="parl-bundle/0")
+    with pytest.raises(BundleError, match="parl-bundle/1"):
+        parl.load(grid_copy)
+
+
+class NanFeasibility(torch.nn.Module):
+    def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return latent.mean(dim=(1, 2, 3)) * float("nan") + action[:, 0].float() * 0
+
+
+def test_model_returning_nan(grid_copy) -> None:
+    lat = torch.zeros(2, 16, 7, 7)
+    act = torch.ones(2, 4, dtype=torch.int64)
+    _export(
+        NanFeasibility(),
+        (lat, act),
+        grid_copy / "feasibility.onnx",
+        ["latent", "action"],
+        "feasibility",
+    )
+    planner = parl.load(grid_copy)
+    with pytest.raises(ModelError, match="returned NaN"):
+        planner.plan(np.zeros((13, 13, 4), np.float32), parl.AbstractAction.of("open", "red door"))
