@@ -7,13 +7,14 @@ from pathlib import Path
 
 import pytest
 import typer
+from typer.testing import CliRunner
+
 from parl.actions import AbstractAction, ActionSchema
 from parl.errors import DatasetError, SchemaError
 from parl.language import Formula, render
 from parl.language.cli import parse_command, vocab_command
 from parl.language.corpus import generate, read_formulas
 from parl.language.domains import babyai_schema, kitchen_schema
-from typer.testing import CliRunner
 
 app = typer.Typer()
 app.command("parse")(parse_command)
@@ -30,6 +31,15 @@ def test_parse_prints_the_formula() -> None:
         {"name": "open", "args": [["red", "door"]]},
     ]
     assert second == "(pick-up red key) (open red door)"
+
+
+def test_parse_with_the_papers_naming() -> None:
+    sentence = "Pick up the blue mug from the sink, place it in the cabinet."
+    result = runner.invoke(app, ["parse", "--paper", sentence])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.output.splitlines()[0])[0]["name"] == "pick_up"
+    result = runner.invoke(app, ["parse", sentence])
+    assert json.loads(result.output.splitlines()[0])[0]["name"] == "pick"
 
 
 def test_parse_reports_errors_without_a_traceback() -> None:
@@ -97,6 +107,7 @@ def test_vocab_reads_a_parl_data_shard(tmp_path: Path) -> None:
     pytest.importorskip("h5py")
     pytest.importorskip("minigrid")
     import numpy as np
+
     from parl.data.dataset import write_shard
     from parl.data.records import Trajectory
 

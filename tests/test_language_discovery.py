@@ -7,6 +7,7 @@ import random
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from parl.actions import AbstractAction, ActionSchema
 from parl.errors import SchemaError
 from parl.language import Formula, discover_schema, parse

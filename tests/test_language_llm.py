@@ -10,6 +10,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
 import pytest
+
 from parl.language import Formula, LLMError, LLMParser, Step
 from parl.language.domains import kitchen_schema
 from parl.language.prompt import PREAMBLE, PROMPT_EXAMPLES

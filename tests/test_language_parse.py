@@ -7,6 +7,7 @@ import random
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from parl.actions import AbstractAction, ActionSchema
 from parl.errors import SchemaError, UnknownWordError
 from parl.language import (
@@ -48,7 +49,7 @@ def test_babyai_round_trip(formula: Formula, rng: random.Random) -> None:
 
 
 @settings(max_examples=300, deadline=None)
-@given(formulas(KITCHEN), st.randoms(use_true_random=False))
+@given(formulas(KITCHEN, patterns=True), st.randoms(use_true_random=False))
 def test_kitchen_round_trip(formula: Formula, rng: random.Random) -> None:
     sentence = render(formula, rng)
     assert parse(sentence) == formula, sentence

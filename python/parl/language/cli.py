@@ -13,6 +13,7 @@ from parl.errors import ParlError
 from parl.language.corpus import read_formulas
 from parl.language.discovery import discover_schema
 from parl.language.grammar import parse
+from parl.language.lexicon import DEFAULT, PAPER
 from parl.language.llm import LLMParser
 
 
@@ -26,10 +27,14 @@ def parse_command(
     llm: Annotated[
         bool, typer.Option("--llm", help="parse with the LLM endpoint (PARL_LLM_*)")
     ] = False,
+    paper: Annotated[
+        bool, typer.Option("--paper", help="name a located pick pick_up, as the paper's prompt")
+    ] = False,
 ) -> None:
     """Print the formula of an instruction (JSON form), then its abstract actions."""
+    lexicon = PAPER if paper else DEFAULT
     try:
-        formula = LLMParser().parse(sentence) if llm else parse(sentence)
+        formula = LLMParser(lexicon=lexicon).parse(sentence) if llm else parse(sentence, lexicon)
     except ParlError as exc:
         raise _fail(exc) from None
     typer.echo(formula.dumps())
