@@ -10,7 +10,8 @@ datasets (the same integer values):
 
 * 0: object type index (minigrid ``OBJECT_TO_IDX``: 1 empty, 2 wall, 4 door, 5 key, 6 ball,
   7 box, 10 agent),
-* 1: colour index (``COLOR_TO_IDX``: red 0, green 1, blue 2, purple 3, yellow 4, grey 5),
+* 1: colour index (``COLOR_TO_IDX``: red 0, green 1, blue 2, purple 3, yellow 4, grey 5; walls
+  are grey, empty cells 0),
 * 2: state (door: 0 open, 1 closed, 2 locked; the agent's cell: its direction, 0 = +x, 1 = +y,
   2 = -x, 3 = -y),
 * 3, 4: the carried object's type index and colour index, broadcast to every cell (0 and 0 when

@@ -81,8 +81,10 @@ def _drop_plan(u, target: Cell) -> tuple[list[Cell], Cell] | None:
         for drop in neighbours(cell):
             if drop not in reached or drop in doors or drop == start or drop == target:
                 continue
-            if any(n in doors for n in neighbours(drop)):
-                continue
+            if any(
+                (o := u.grid.get(*n)) is not None and o.type == "door" for n in neighbours(drop)
+            ):
+                continue  # never next to a door, locked ones included: it could block it
             after = flood(u, blocked={drop})
             if len(after) != len(reached) - 1 or not touches(after, target):
                 continue

@@ -5,7 +5,8 @@
 
 * channel 0: object type index (``OBJECT_TO_IDX``: 1 empty, 2 wall, 4 door, 5 key, 6 ball, 7 box,
   10 agent),
-* channel 1: colour index (``COLOR_TO_IDX``: red 0, green 1, blue 2, purple 3, yellow 4, grey 5),
+* channel 1: colour index (``COLOR_TO_IDX``: red 0, green 1, blue 2, purple 3, yellow 4, grey 5;
+  walls are grey, empty cells 0),
 * channel 2: state (doors: 0 open, 1 closed, 2 locked; the agent cell: its direction 0-3),
 * channels 3 and 4: the carried object's type and colour index, the same value in every cell
   (both 0 when nothing is carried).
@@ -23,7 +24,6 @@ GRID_SIZE = 13
 OBS_SHAPE: tuple[int, int, int] = (GRID_SIZE, GRID_SIZE, 5)
 AGENT_IDX = OBJECT_TO_IDX["agent"]
 EMPTY_IDX = OBJECT_TO_IDX["empty"]
-WALL_IDX = OBJECT_TO_IDX["wall"]
 
 
 def static_base(env) -> tuple[np.ndarray, list[tuple[int, int, int]]]:
@@ -38,7 +38,7 @@ def static_base(env) -> tuple[np.ndarray, list[tuple[int, int, int]]]:
     for k, obj in enumerate(env.grid.grid):
         x, y = k % w, k // w
         if obj is not None and obj.type == "wall":
-            base[x, y, 0] = WALL_IDX
+            base[x, y, :3] = obj.encode()
         else:
             dynamic.append((k, x, y))
     return base, dynamic
