@@ -39,9 +39,7 @@ class AllObjectsEnv(BabyAIEnv):
             colour = self._rand_elem(COLOR_NAMES)
         if not o.allowed(colour, kind):
             raise Reject("withheld target")
-        colours = sample_lock_colours(self)
-        if kind == "key" and colour in colours:
-            raise Reject("target key has a lock colour")
+        colours = sample_lock_colours(self, avoid=(colour,) if kind == "key" else ())
         locks, keys, by_depth = build_chain(self, colours)
         target = self.place(self.make_object(colour, kind), self._rand_elem(by_depth[depth]))
         used = {(k.color, "key") for k in keys} | {(colour, kind)}

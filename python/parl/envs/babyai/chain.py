@@ -10,15 +10,20 @@ from __future__ import annotations
 
 from minigrid.core.world_object import Door, Key
 
-from parl.envs.babyai.base import CHAIN_TOPOLOGIES, BabyAIEnv, Room, _adjacent
+from parl.envs.babyai.base import CHAIN_TOPOLOGIES, BabyAIEnv, Reject, Room, _adjacent
 
 ROOMS: list[Room] = [(i, j) for j in range(3) for i in range(3)]
 
 
-def sample_lock_colours(env: BabyAIEnv, fixed: dict[int, str] | None = None) -> list[str]:
-    """Three distinct lock colours (L1, L2, L3), honouring ``fixed`` {index: colour}."""
+def sample_lock_colours(
+    env: BabyAIEnv, fixed: dict[int, str] | None = None, avoid: tuple[str, ...] = ()
+) -> list[str]:
+    """Three distinct lock colours (L1, L2, L3), honouring ``fixed`` {index: colour}, none in
+    ``avoid``."""
     fixed = fixed or {}
-    pool = [c for c in env.options.lock_colours() if c not in fixed.values()]
+    pool = [c for c in env.options.lock_colours() if c not in fixed.values() and c not in avoid]
+    if len(pool) < 3 - len(fixed):
+        raise Reject("too few lock colours")
     order = [pool[int(i)] for i in env.np_random.permutation(len(pool))]
     out = []
     for i in range(3):

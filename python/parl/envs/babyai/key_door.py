@@ -44,15 +44,17 @@ class KeyDoorEnv(BabyAIEnv):
             fixed[depth] = self._rand_elem(want)
             if fixed[depth] not in o.lock_colours():
                 raise Reject("required key colour cannot lock a door")
-        colours = sample_lock_colours(self, fixed)
+        # a required target in L3 is a spare key: keep its colour off the locks
+        avoid = (self._rand_elem(want),) if want and depth == 3 else ()
+        colours = sample_lock_colours(self, fixed, avoid)
         locks, keys, by_depth = build_chain(self, colours)
         distractors = []
         if depth < 3:
             target = keys[depth]
         else:
             spare = [c for c in COLOR_NAMES if c not in colours and o.allowed(c, "key")]
-            if want:
-                spare = [c for c in spare if c in want]
+            if avoid:
+                spare = [c for c in spare if c in avoid]
             if not spare:
                 raise Reject("no colour left for a target key in L3")
             target = self.place(Key(self._rand_elem(spare)), by_depth[3][0])
