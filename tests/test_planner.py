@@ -124,6 +124,9 @@ def test_goals_as_actions_patterns_words_and_tokens(grid_bundle) -> None:
     assert planner.plan(obs[0], ["pick-up", "red", "key"]).actions == by_action.actions
     tokens = planner.schema.tokens(action)
     assert planner.plan(obs[0], tokens).actions == by_action.actions
+    assert planner.plan(obs[0], "Pick up the red key.").actions == by_action.actions
+    with pytest.raises(parl.UnknownWordError, match="'crimson'"):
+        planner.plan(obs[0], "pick up the crimson key")
     pattern = planner.plan(obs[0], parl.AbstractAction.of("pick-up", "key"), horizon=3)
     assert pattern.found and pattern.actions[-1].verb == "pick-up"
     assert "key" in pattern.actions[-1].args[0]

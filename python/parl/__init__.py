@@ -18,6 +18,7 @@ from parl.errors import (
     SchemaError,
     UnknownWordError,
 )
+from parl.language import parse
 from parl.planner import Plan, Planner, SearchSettings, load, plan
 
 __all__ = [
@@ -34,5 +35,6 @@ __all__ = [
     "SearchSettings",
     "UnknownWordError",
     "load",
+    "parse",
     "plan",
 ]

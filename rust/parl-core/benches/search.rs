@@ -1,1 +1,107 @@
-fn main() {}
+//! Search throughput at beam 32, horizon 6 (full depth), over 24 and 360 actions:
+//! (a) with a near-zero-cost model, which measures the search's own overhead;
+//! (b) with the ONNX fixture bundles (`python tests/fixtures/make_bundles.py target/fixtures`),
+//!     loading ONNX Runtime from `PARL_ORT_DYLIB` (an absolute path to `libonnxruntime.so*`).
+//!     Without both, (b) is skipped with a message.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use parl_core::testing::{ZeroCost, babyai_schema, kitchen_schema};
+use parl_core::{ActionSchema, Model, Query, SearchConfig, plan};
+
+fn config() -> SearchConfig {
+    SearchConfig {
+        beam_width: 32,
+        horizon: 6,
+        max_batch: 256,
+        accept_threshold: 0.5,
+        exhaustive: true,
+    }
+}
+
+fn bench_model(
+    c: &mut Criterion,
+    name: &str,
+    model: &dyn Model,
+    schema: &ActionSchema,
+    mask: &[bool],
+    latent: &[f32],
+) {
+    let mut goal = vec![false; schema.num_actions()];
+    goal[schema.num_actions() - 1] = true;
+    let q = Query {
+        latent,
+        mask,
+        goal: &goal,
+        exclude: &[],
+    };
+    let cfg = config();
+    let first = plan(model, schema.token_table(), &cfg, q).expect("search runs");
+    eprintln!(
+        "{name}: {} evaluations, {} transitions, total {:.4} s, model {:.4} s, total/model {:.4}",
+        first.stats.evaluations,
+        first.stats.transitions,
+        first.stats.total_seconds,
+        first.stats.model_seconds,
+        first.stats.total_seconds / first.stats.model_seconds.max(1e-12)
+    );
+    let mut group = c.benchmark_group("search");
+    group.throughput(Throughput::Elements(first.stats.evaluations));
+    group.bench_function(name, |b| {
+        b.iter(|| plan(model, schema.token_table(), &cfg, q).unwrap())
+    });
+    group.finish();
+}
+
+fn zero_cost(c: &mut Criterion) {
+    let model = ZeroCost { latent_len: 64 };
+    let latent = vec![0.25; 64];
+    for (name, schema) in [
+        ("zero-cost/24", babyai_schema()),
+        ("zero-cost/360", kitchen_schema()),
+    ] {
+        bench_model(c, name, &model, &schema, &[], &latent);
+    }
+}
+
+fn onnx(c: &mut Criterion) {
+    use parl_core::onnx::{OnnxModel, SessionOptions, init_runtime};
+    let Some(lib) =
+        std::env::var_os("PARL_ORT_DYLIB").or_else(|| std::env::var_os("ORT_DYLIB_PATH"))
+    else {
+        eprintln!(
+            "skipping the ONNX benches: set PARL_ORT_DYLIB to the absolute path of libonnxruntime.so*"
+        );
+        return;
+    };
+    let root = PathBuf::from(
+        std::env::var_os("PARL_FIXTURES").unwrap_or_else(|| "../../target/fixtures".into()),
+    );
+    if !root.join("grid/manifest.json").is_file() {
+        eprintln!(
+            "skipping the ONNX benches: no fixture bundles under {} (run tests/fixtures/make_bundles.py)",
+            root.display()
+        );
+        return;
+    }
+    init_runtime(&PathBuf::from(lib)).expect("ONNX Runtime loads");
+    for (name, dir) in [("onnx-grid/24", "grid"), ("onnx-object/360", "object")] {
+        let model =
+            OnnxModel::load(&root.join(dir), &SessionOptions { threads: 1 }).expect("bundle loads");
+        let n = model.observation_len();
+        let obs: Vec<f32> = (0..n).map(|i| ((i * 7919) % 6) as f32 * 0.5).collect();
+        let mask = vec![true; model.mask_len()];
+        let latent = model.encode(&obs, &mask, 1).expect("encoder runs");
+        let schema = model.schema().clone();
+        bench_model(c, name, &model, &schema, &mask, &latent);
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(5));
+    targets = zero_cost, onnx
+}
+criterion_main!(benches);

@@ -155,7 +155,7 @@ impl OnnxModel {
             let fail = |e: String| Error::Bundle(format!("cannot load {}: {e}", file.display()));
             let mut builder = Session::builder(env).map_err(|e| fail(e.to_string()))?;
             builder = builder
-                .with_optimization_level(GraphOptimizationLevel::Level3)
+                .with_optimization_level(GraphOptimizationLevel::All)
                 .map_err(|e| fail(e.to_string()))?
                 .with_intra_threads(options.threads)
                 .map_err(|e| fail(e.to_string()))?

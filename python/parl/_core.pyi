@@ -1,0 +1,43 @@
+"""Type stubs of the compiled module ``parl._core`` (the Rust planner)."""
+
+from typing import Any, TypedDict
+
+import numpy as np
+import numpy.typing as npt
+
+BUNDLE_FORMAT: str
+
+class _Settings(TypedDict):
+    beam_width: int
+    horizon: int
+    max_batch: int
+    accept_threshold: float
+    exhaustive: bool
+
+def init_runtime(library: str) -> None:
+    """Load ONNX Runtime from an absolute path to ``libonnxruntime.so*`` (once per process)."""
+
+class Planner:
+    """A bundle's graphs in ONNX Runtime and the beam search over them."""
+
+    def __init__(self, bundle_dir: str, threads: int = 1) -> None: ...
+    @property
+    def manifest_json(self) -> str: ...
+    @property
+    def num_actions(self) -> int: ...
+    def token_table(self) -> npt.NDArray[np.int64]: ...
+    def goal_mask(self, verb: str, args: list[list[str]]) -> npt.NDArray[np.bool_]: ...
+    def encode(
+        self,
+        observations: npt.NDArray[np.float32],
+        masks: npt.NDArray[np.bool_] | None = None,
+    ) -> npt.NDArray[np.float32]: ...
+    def plan_batch(
+        self,
+        observations: npt.NDArray[np.float32],
+        masks: npt.NDArray[np.bool_] | None,
+        goals: list[tuple[str, list[list[str]]]],
+        excludes: list[list[int]],
+        settings: _Settings,
+        from_latents: bool = False,
+    ) -> list[dict[str, Any]]: ...

@@ -1,0 +1,97 @@
+//! The ONNX model on the fixture bundles (`python tests/fixtures/make_bundles.py target/fixtures`),
+//! with ONNX Runtime from `PARL_ORT_DYLIB`. Skipped with a message when either is missing, unless
+//! `PARL_REQUIRE_ONNX=1` (as CI sets), which turns the skip into a failure.
+
+use std::path::PathBuf;
+
+use parl_core::onnx::{OnnxModel, SessionOptions, init_runtime};
+use parl_core::{Error, Model, Query, SearchConfig, plan, plan_batch};
+
+fn setup() -> Option<PathBuf> {
+    let required = std::env::var("PARL_REQUIRE_ONNX").is_ok_and(|v| v == "1");
+    let lib = std::env::var_os("PARL_ORT_DYLIB");
+    let root = PathBuf::from(
+        std::env::var_os("PARL_FIXTURES").unwrap_or_else(|| "../../target/fixtures".into()),
+    );
+    match lib {
+        Some(lib) if root.join("grid/manifest.json").is_file() => {
+            init_runtime(&PathBuf::from(lib)).expect("ONNX Runtime loads");
+            Some(root)
+        }
+        _ => {
+            assert!(
+                !required,
+                "PARL_REQUIRE_ONNX=1 but PARL_ORT_DYLIB or the fixtures are missing"
+            );
+            eprintln!("skipping: set PARL_ORT_DYLIB and build the fixture bundles");
+            None
+        }
+    }
+}
+
+#[test]
+fn fixture_bundles_load_encode_and_plan() {
+    let Some(root) = setup() else { return };
+    for dir in ["grid", "object"] {
+        let model = OnnxModel::load(&root.join(dir), &SessionOptions::default()).unwrap();
+        let n = model.observation_len();
+        let obs: Vec<f32> = (0..2 * n).map(|i| ((i * 31) % 7) as f32 * 0.3).collect();
+        let masks = vec![true; 2 * model.mask_len()];
+        let latents = model.encode(&obs, &masks, 2).unwrap();
+        assert_eq!(latents.len(), 2 * model.latent_len());
+        let schema = model.schema().clone();
+        let mut goal = vec![false; schema.num_actions()];
+        goal[3] = true;
+        let (ll, ml) = (model.latent_len(), model.mask_len());
+        let queries: Vec<Query> = (0..2)
+            .map(|i| Query {
+                latent: &latents[i * ll..(i + 1) * ll],
+                mask: &masks[i * ml..(i + 1) * ml],
+                goal: &goal,
+                exclude: &[],
+            })
+            .collect();
+        let cfg = SearchConfig {
+            beam_width: 4,
+            horizon: 3,
+            ..SearchConfig::default()
+        };
+        let together = plan_batch(&model, schema.token_table(), &cfg, &queries).unwrap();
+        for (q, t) in queries.iter().zip(&together) {
+            let alone = plan(&model, schema.token_table(), &cfg, *q).unwrap();
+            assert_eq!(alone.actions, t.actions);
+            assert!(alone.found() && alone.stats.model_seconds > 0.0);
+        }
+        // A wrong observation size is an input error, not a crash.
+        assert!(matches!(
+            model.encode(&obs[1..], &masks, 2),
+            Err(Error::Input(_))
+        ));
+    }
+}
+
+#[test]
+fn a_manifest_that_disagrees_with_its_graphs_is_rejected() {
+    let Some(root) = setup() else { return };
+    let dir = std::env::temp_dir().join(format!("parl-onnx-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in ["encoder.onnx", "feasibility.onnx", "transition.onnx"] {
+        std::fs::copy(root.join("grid").join(f), dir.join(f)).unwrap();
+    }
+    let text = std::fs::read_to_string(root.join("grid/manifest.json")).unwrap();
+    let mut manifest: serde_json::Value = serde_json::from_str(&text).unwrap();
+    manifest["latent_shape"] = serde_json::json!([16, 5, 5]);
+    std::fs::write(dir.join("manifest.json"), manifest.to_string()).unwrap();
+    match OnnxModel::load(&dir, &SessionOptions::default()) {
+        Err(Error::Bundle(msg)) => assert!(msg.contains("latent"), "{msg}"),
+        other => panic!("expected a bundle error, got {:?}", other.err()),
+    }
+    std::fs::write(dir.join("feasibility.onnx"), b"garbage").unwrap();
+    manifest["latent_shape"] = serde_json::json!([16, 7, 7]);
+    std::fs::write(dir.join("manifest.json"), manifest.to_string()).unwrap();
+    match OnnxModel::load(&dir, &SessionOptions::default()) {
+        Err(Error::Bundle(msg)) => assert!(msg.contains("feasibility.onnx"), "{msg}"),
+        other => panic!("expected a bundle error, got {:?}", other.err()),
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
