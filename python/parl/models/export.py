@@ -93,16 +93,16 @@ def export_bundle(
         "next_latent",
     )
 
-    write_manifest(
-        directory,
-        domain=domain,
-        schema=schema,
-        observation_shape=tuple(observation_shape),
-        latent_shape=latent_shape,
-        num_objects=num_objects,
-        training=training,
-        data=data,
-    )
+    fields = {
+        "domain": domain,
+        "schema": schema,
+        "observation_shape": tuple(observation_shape),
+        "latent_shape": latent_shape,
+        "num_objects": num_objects,
+        "training": training,
+        "data": data,
+    }
+    write_manifest(directory, **fields)  # without parity yet, so the graphs can be opened
     from parl.planning.onnx_model import OnnxModel
 
     model = OnnxModel(load_bundle(directory, check_graphs=False))
@@ -120,17 +120,7 @@ def export_bundle(
         ),
     }
     parity = {"max_abs_diff": diffs, "samples": len(obs), "tolerance": tolerance}
-    write_manifest(
-        directory,
-        domain=domain,
-        schema=schema,
-        observation_shape=tuple(observation_shape),
-        latent_shape=latent_shape,
-        num_objects=num_objects,
-        training=training,
-        data=data,
-        parity=parity,
-    )
+    write_manifest(directory, **fields, parity=parity)
     worst = max(diffs.values())
     if not worst <= tolerance:
         raise BundleError(f"ONNX and torch disagree by {worst:.3g} (> {tolerance}): {diffs}")
