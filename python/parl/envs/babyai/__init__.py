@@ -31,7 +31,6 @@ from typing import Any
 
 import gymnasium as gym
 
-from parl.actions import ActionSchema
 from parl.envs.babyai.all_objects import AllObjectsEnv
 from parl.envs.babyai.base import MAX_STEPS, BabyAIEnv, Task
 from parl.envs.babyai.controller import Execution, execute
@@ -41,17 +40,12 @@ from parl.envs.babyai.options import SETTINGS, SPLITS, TaskOptions, split_option
 from parl.envs.babyai.planner import describe, goal_action, shortest_plan
 from parl.envs.babyai.two_corridors import TwoCorridorsEnv
 from parl.errors import InputError
+from parl.language.domains import BABYAI_COLORS, babyai_schema
 
-COLOURS = ["red", "green", "blue", "purple", "yellow", "grey"]
+COLOURS = list(BABYAI_COLORS)
 
 #: The BabyAI action schema: 18 pick-up actions then 6 open actions.
-SCHEMA = ActionSchema.build(
-    categories={"color": COLOURS, "type": ["key", "ball", "box", "door"]},
-    verbs={
-        "pick-up": [["color", ("type", ["key", "ball", "box"])]],
-        "open": [["color", ("type", ["door"])]],
-    },
-)
+SCHEMA = babyai_schema()
 
 ENV_CLASSES: dict[str, type[BabyAIEnv]] = {
     "key-door": KeyDoorEnv,
