@@ -126,3 +126,10 @@ def test_model_returning_nan(grid_copy) -> None:
     planner = parl.load(grid_copy)
     with pytest.raises(ModelError, match="returned NaN"):
         planner.plan(np.zeros((13, 13, 4), np.float32), parl.AbstractAction.of("open", "red door"))
+
+
+def test_a_rust_panic_becomes_a_model_error() -> None:
+    from parl import _core
+
+    with pytest.raises(ModelError, match="internal error in the planner: deliberate test panic"):
+        _core._panic_for_tests()

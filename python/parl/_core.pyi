@@ -17,6 +17,9 @@ class _Settings(TypedDict):
 def init_runtime(library: str) -> None:
     """Load ONNX Runtime from an absolute path to ``libonnxruntime.so*`` (once per process)."""
 
+def _panic_for_tests() -> None:
+    """Panic inside the binding's guard; raises ``ModelError`` (tests only)."""
+
 class Planner:
     """A bundle's graphs in ONNX Runtime and the beam search over them."""
 

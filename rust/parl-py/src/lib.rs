@@ -49,6 +49,12 @@ fn init_runtime(py: Python<'_>, library: &str) -> PyResult<()> {
     guarded(|| core_init(Path::new(library))).map_err(|e| to_py(py, e))
 }
 
+/// Panic inside the guard (for the test that no panic crosses into Python).
+#[pyfunction]
+fn _panic_for_tests(py: Python<'_>) -> PyResult<()> {
+    guarded(|| -> Result<(), Error> { panic!("deliberate test panic") }).map_err(|e| to_py(py, e))
+}
+
 /// The search settings of one call.
 #[derive(FromPyObject)]
 #[pyo3(from_item_all)]
@@ -303,6 +309,7 @@ impl Planner {
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(init_runtime, m)?)?;
+    m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add_class::<Planner>()?;
     m.add("BUNDLE_FORMAT", parl_core::onnx::BUNDLE_FORMAT)?;
     Ok(())
