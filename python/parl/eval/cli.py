@@ -1,0 +1,156 @@
+"""``parl eval``: closed-loop success (``run``), feasibility F1 (``f1``), tables (``report``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from parl.eval.tasks import DEFAULT_TASKS, EVAL_SETTINGS, TEST_SEED
+
+eval_app = typer.Typer(
+    help="Evaluate BabyAI bundles: success rates in closed loop and feasibility F1.",
+    no_args_is_help=True,
+)
+
+RESULTS = Path("results/babyai")
+
+
+def _print_summary(name: str, s: dict) -> None:
+    t, ref = s["planning_time"], s["reference_time"]
+    kinds = ", ".join(f"{k}: {v}" for k, v in s["failure_kinds"].items() if v) or "none"
+    line = (
+        f"{name}: success {s['success_rate']:.2f} ({s['successes']}/{s['tasks']}, paper"
+        f" {s['paper']:.2f}); failures {kinds}; planning median {t['median_ms']:.1f} ms,"
+        f" p95 {t['p95_ms']:.1f} ms over {t['count']} steps"
+    )
+    if ref["count"]:
+        line += (
+            f"; reference median {ref['median_ms']:.1f} ms, p95 {ref['p95_ms']:.1f} ms,"
+            f" identical {s['reference_identical']}/{s['reference_compared']}"
+        )
+    typer.echo(line)
+
+
+@eval_app.command("run")
+def run_command(
+    bundle: Annotated[
+        Path | None, typer.Argument(help="a BabyAI bundle directory (omit with --oracle)")
+    ] = None,
+    setting: Annotated[
+        list[str] | None,
+        typer.Option("--setting", "-s", help=f"one of {', '.join(EVAL_SETTINGS)} (repeatable)"),
+    ] = None,
+    tasks: Annotated[int, typer.Option(help="test tasks per setting")] = DEFAULT_TASKS,
+    seed: Annotated[int, typer.Option(help="task i uses seed + i")] = TEST_SEED,
+    beam: Annotated[int, typer.Option(help="beam width")] = 16,
+    horizon: Annotated[int, typer.Option(help="most abstract actions per plan")] = 8,
+    threshold: Annotated[float, typer.Option(help="accept threshold")] = 0.5,
+    max_batch: Annotated[int, typer.Option(help="most pairs per model call")] = 256,
+    threads: Annotated[int, typer.Option(help="inference threads")] = 1,
+    reference: Annotated[
+        bool, typer.Option(help="also run the numpy reference planner and compare plans")
+    ] = False,
+    reference_tasks: Annotated[
+        int | None, typer.Option(help="compare with the reference on the first N tasks only")
+    ] = None,
+    oracle: Annotated[
+        bool, typer.Option(help="plan with the symbolic oracle instead (validates the harness)")
+    ] = False,
+    out: Annotated[Path, typer.Option(help="results directory")] = RESULTS,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """Closed-loop success of a bundle on test tasks; writes JSON, Markdown and a chart."""
+    from parl.errors import InputError
+    from parl.eval.harness import evaluate_bundle, evaluate_setting
+    from parl.eval.planners import OracleSource
+    from parl.eval.report import write_setting, write_summary
+    from parl.planner import SearchSettings
+
+    names = setting or list(EVAL_SETTINGS)
+    if oracle:
+        results = [
+            evaluate_setting(
+                name,
+                OracleSource(),
+                num_tasks=tasks,
+                seed=seed,
+                source_name="oracle",
+                progress=progress,
+            )
+            for name in names
+        ]
+    elif bundle is None:
+        raise InputError("give a bundle directory, or --oracle")
+    else:
+        search = SearchSettings(
+            beam_width=beam, horizon=horizon, max_batch=max_batch, accept_threshold=threshold
+        )
+        results = evaluate_bundle(
+            bundle,
+            names,
+            num_tasks=tasks,
+            seed=seed,
+            search=search,
+            reference=reference,
+            reference_tasks=reference_tasks,
+            threads=threads,
+            progress=progress,
+        )
+    for r in results:
+        path = write_setting(r, out)
+        _print_summary(r.setting.name, r.summary())
+        typer.echo(f"  wrote {path}")
+    paths = write_summary(out)
+    typer.echo("  " + ", ".join(str(p) for p in paths.values()))
+
+
+@eval_app.command("f1")
+def f1_command(
+    bundle: Annotated[Path, typer.Argument(help="a BabyAI bundle directory")],
+    dataset: Annotated[Path, typer.Argument(help="a dataset of held-out trajectories")],
+    name: Annotated[str, typer.Option(help="the row's name (and file f1-NAME.json)")] = "",
+    limit: Annotated[int | None, typer.Option(help="at most N trajectories")] = None,
+    max_offset: Annotated[int, typer.Option(help="columns k .. k+N")] = 5,
+    threshold: Annotated[
+        float, typer.Option(help="feasible when the probability is >= this")
+    ] = 0.5,
+    out: Annotated[
+        Path | None, typer.Option(help="results directory to add f1-NAME.json to")
+    ] = None,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """Feasibility F1 from s_k along the recorded actions, at offsets k .. k+5."""
+    from parl.eval.f1 import bundle_f1
+    from parl.eval.report import f1_markdown, write_summary
+
+    label = name or dataset.name
+    table = bundle_f1(
+        str(bundle),
+        str(dataset),
+        name=label,
+        limit=limit,
+        max_offset=max_offset,
+        threshold=threshold,
+        progress=progress,
+    )
+    typer.echo(f1_markdown(table))
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / f"f1-{label}.json"
+        path.write_text(json.dumps(table, indent=1))
+        write_summary(out)
+        typer.echo(f"wrote {path}")
+
+
+@eval_app.command("report")
+def report_command(
+    out: Annotated[Path, typer.Argument(help="results directory")] = RESULTS,
+) -> None:
+    """Rebuild summary.json, results.md and success.png from a results directory."""
+    from parl.eval.report import write_summary
+
+    for p in write_summary(out).values():
+        typer.echo(str(p))

@@ -1,0 +1,60 @@
+"""``parl demo``: closed loop on a Key-Door test scene, printed plans, a captioned GIF."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from parl.cli import app
+from parl.demo import run_demo
+from parl.errors import BundleError
+from parl.eval.frames import BANNER
+
+
+@pytest.fixture(scope="module")
+def babyai_bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from parl.eval.random_bundle import make_random_bundle
+
+    return make_random_bundle(tmp_path_factory.mktemp("babyai") / "bundle")
+
+
+def test_demo_writes_a_captioned_gif(tmp_path: Path, babyai_bundle: Path) -> None:
+    lines: list[str] = []
+    episode, gif = run_demo(babyai_bundle, tmp_path / "out" / "demo.gif", echo=lines.append)
+    assert gif.is_file()
+    frames = imageio.mimread(gif)
+    assert len(frames) >= 2
+    assert frames[0].shape[:2] == (13 * 24 + BANNER, 13 * 24)
+    banner = np.asarray(frames[0])[:BANNER, :, :3]
+    assert (banner < 100).any() and (banner > 200).any()  # dark text on white
+    text = "\n".join(lines)
+    assert "Key-Door test task (seed 1000000)" in text
+    assert "plan 1: score" in text and "feasibility" in text
+    assert f"{episode.steps} low-level steps" in text
+    assert episode.plan_length >= 5
+
+
+def test_demo_cli_with_a_bundle(tmp_path: Path, babyai_bundle: Path) -> None:
+    out = tmp_path / "d.gif"
+    res = CliRunner().invoke(app, ["demo", "--bundle", str(babyai_bundle), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.is_file() and "wrote" in res.output
+
+
+def test_missing_default_bundle_is_a_clear_error(monkeypatch, tmp_path: Path) -> None:
+    import parl.models.default as default
+
+    monkeypatch.setattr(default, "DEFAULT_DIR", tmp_path / "nothing")
+    with pytest.raises(BundleError, match="default Key-Door bundle is missing"):
+        default.default_bundle_path()
+    with pytest.raises(BundleError, match="default Key-Door bundle is missing"):
+        run_demo(None, tmp_path / "x.gif", echo=lambda s: None)
+
+
+def test_demo_refuses_another_domain(tmp_path: Path, object_bundle: Path) -> None:
+    with pytest.raises(BundleError, match="domain 'babyai'"):
+        run_demo(object_bundle, tmp_path / "x.gif", echo=lambda s: None)

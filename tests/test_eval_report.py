@@ -1,0 +1,128 @@
+"""Results files and the ``parl eval`` commands."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from parl.cli import app
+from parl.eval.harness import evaluate_setting
+from parl.eval.planners import OracleSource
+from parl.eval.report import load_results, write_setting, write_summary
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def babyai_bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from parl.eval.random_bundle import make_random_bundle
+
+    return make_random_bundle(tmp_path_factory.mktemp("babyai") / "bundle")
+
+
+@pytest.fixture(scope="module")
+def held_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from parl.data.collect import CollectConfig, collect
+
+    out = tmp_path_factory.mktemp("data") / "held-out"
+    config = CollectConfig("key-door", 24, seed=2_000_000, failure_prob=0.5, shard_size=12)
+    return collect(out, config, workers=1, progress=False)
+
+
+def test_results_files(tmp_path: Path) -> None:
+    for name in ("two-corridors", "key-door"):
+        write_setting(evaluate_setting(name, OracleSource(), num_tasks=3, progress=False), tmp_path)
+    paths = write_summary(tmp_path)
+    assert {p.name for p in paths.values()} == {"summary.json", "results.md", "success.png"}
+    assert paths["chart"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = paths["markdown"].read_text()
+    assert md.index("Key-Door (longer steps)") < md.index("Two-Corridors (longer steps)")
+    assert "| **1.00** | 0.87 |" in md and "| **1.00** | 0.94 |" in md
+    summary = json.loads(paths["summary"].read_text())
+    assert summary["settings"]["key-door"]["success_rate"] == 1.0
+    loaded = load_results(tmp_path)
+    assert [r["setting"] for r in loaded] == ["key-door", "two-corridors"]
+    assert len(loaded[0]["episodes"]) == 3 and loaded[0]["seed"] == 1_000_000
+
+
+def test_eval_run_cli_oracle_and_bundle(tmp_path: Path, babyai_bundle: Path) -> None:
+    res = runner.invoke(
+        app,
+        [
+            "eval",
+            "run",
+            "--oracle",
+            "-s",
+            "key-door",
+            "--tasks",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    assert "key-door: success 1.00 (2/2, paper 0.87)" in res.output
+    res = runner.invoke(
+        app,
+        [
+            "eval",
+            "run",
+            str(babyai_bundle),
+            "-s",
+            "all-objects-red-key",
+            "--tasks",
+            "2",
+            "--beam",
+            "4",
+            "--horizon",
+            "3",
+            "--reference",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    data = json.loads((tmp_path / "success-all-objects-red-key.json").read_text())
+    assert data["search"]["beam_width"] == 4 and data["search"]["horizon"] == 3
+    assert data["summary"]["reference_compared"] == data["summary"]["reference_identical"]
+    assert "All-Objects (novel combination: red key)" in (tmp_path / "results.md").read_text()
+
+
+def test_eval_run_refuses_another_domain(tmp_path: Path, object_bundle: Path) -> None:
+    res = runner.invoke(app, ["eval", "run", str(object_bundle), "--tasks", "1"])
+    assert res.exit_code != 0
+    assert "domain 'babyai'" in str(res.exception)
+
+
+def test_eval_f1_cli(tmp_path: Path, babyai_bundle: Path, held_out: Path) -> None:
+    res = runner.invoke(
+        app,
+        [
+            "eval",
+            "f1",
+            str(babyai_bundle),
+            str(held_out),
+            "--name",
+            "kd-test",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    assert "| kd-test |" in res.output and "k+5" in res.output
+    table = json.loads((tmp_path / "f1-kd-test.json").read_text())
+    assert table["trajectories"] == 24 and len(table["offsets"]) == 6
+    from parl.data import Dataset
+
+    with Dataset(held_out) as ds:
+        labels = ds.column("feasible")
+    first = table["offsets"][0]
+    assert first["positives"] == int(labels.sum())
+    assert first["negatives"] == int((~labels.astype(bool)).sum()) > 0
+    assert "Feasibility F1" in (tmp_path / "results.md").read_text()
