@@ -78,3 +78,28 @@ def test_counts_add() -> None:
     c.add(np.array([1, 1, 0, 0], bool), np.array([1, 0, 1, 0], bool))
     assert (c.tp, c.fp, c.fn, c.tn) == (1, 1, 1, 1)
     assert c.to_json()["f1"] == 0.5 and c.to_json()["accuracy"] == 0.5
+
+
+def test_dataset_tokens_are_reencoded_for_a_bundle_vocabulary() -> None:
+    from parl.actions import AbstractAction, ActionSchema
+    from parl.envs.babyai import SCHEMA
+    from parl.eval.f1 import _retokeniser
+
+    other = ActionSchema.build(
+        categories={
+            "color": ["yellow", "red", "green", "blue", "purple", "grey"],
+            "type": ["door", "key", "ball", "box"],
+        },
+        verbs={
+            "open": [["color", ("type", ["door"])]],
+            "pick-up": [["color", ("type", ["key", "ball", "box"])]],
+        },
+    )
+    assert other.vocabulary != SCHEMA.vocabulary
+    encode = _retokeniser(SCHEMA, other, "b")
+    for action in SCHEMA.actions:
+        row = tuple(SCHEMA.tokens(action))
+        assert other.decode(list(encode(row))) == action
+    assert tuple(encode(tuple(SCHEMA.tokens(AbstractAction.of("open", ["red", "door"]))))) == tuple(
+        other.tokens(AbstractAction.of("open", ["red", "door"]))
+    )

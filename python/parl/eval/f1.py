@@ -143,6 +143,30 @@ def feasibility_f1(
     }
 
 
+class _Retokenised:
+    """A trajectory whose action tokens are re-encoded with another schema."""
+
+    def __init__(self, traj: Labelled, encode: Any) -> None:
+        self.states, self.feasible = traj.states, traj.feasible
+        self.actions = np.stack([encode(tuple(int(t) for t in row)) for row in traj.actions])
+
+
+def _retokeniser(source: Any, target: Any, bundle: str) -> Any:
+    """Dataset token rows -> the bundle schema's tokens of the same abstract action."""
+    from functools import cache
+
+    from parl.errors import BundleError
+
+    @cache
+    def encode(row: tuple[int, ...]) -> np.ndarray:
+        action = source.decode(list(row))
+        if action not in target.action_index:
+            raise BundleError(f"{bundle} has no action {action} (in the dataset)")
+        return np.asarray(target.tokens(action), np.int64)
+
+    return encode
+
+
 def bundle_f1(
     bundle_dir: str,
     dataset_dir: str,
@@ -154,23 +178,19 @@ def bundle_f1(
     threads: int = 1,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """:func:`feasibility_f1` of a BabyAI bundle on a dataset directory."""
+    """:func:`feasibility_f1` of a BabyAI bundle on a dataset directory (the dataset's action
+    tokens are re-encoded with the bundle's schema, whose vocabulary may be ordered otherwise)."""
     from parl.bundle import load_bundle
     from parl.data import Dataset
-    from parl.errors import BundleError
     from parl.planning.onnx_model import OnnxModel
 
     bundle = load_bundle(bundle_dir)
     with Dataset(dataset_dir) as ds:
-        if bundle.schema.vocabulary != ds.schema.vocabulary:
-            raise BundleError(
-                f"{bundle_dir} tokenises actions with another vocabulary than the dataset"
-                f" {dataset_dir}: {bundle.schema.vocabulary} vs {ds.schema.vocabulary}"
-            )
+        encode = _retokeniser(ds.schema, bundle.schema, bundle_dir)
         model = OnnxModel(bundle, threads=threads)
         table = feasibility_f1(
             model,
-            ds.samples(),
+            (_Retokenised(t, encode) for t in ds.samples()),
             max_offset=max_offset,
             threshold=threshold,
             limit=limit,
