@@ -126,3 +126,17 @@ def test_eval_f1_cli(tmp_path: Path, babyai_bundle: Path, held_out: Path) -> Non
     assert first["positives"] == int(labels.sum())
     assert first["negatives"] == int((~labels.astype(bool)).sum()) > 0
     assert "Feasibility F1" in (tmp_path / "results.md").read_text()
+
+    for part in ("train", "test"):
+        res = runner.invoke(
+            app,
+            ["eval", "f1", str(babyai_bundle), str(held_out), "--setting", "key-door", "--part",
+             part, "--limit", "10", "--out", str(tmp_path), "--no-progress"],
+        )  # fmt: skip
+        assert res.exit_code == 0, res.output
+    assert (tmp_path / "f1-key-door-train.json").is_file()
+    md = (tmp_path / "results.md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| key-door | longer-steps"))
+    assert len(row.strip("|").split("|")) == 4 + 6
+    bad = runner.invoke(app, ["eval", "f1", str(babyai_bundle), str(held_out), "--part", "dev"])
+    assert bad.exit_code != 0

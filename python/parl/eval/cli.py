@@ -112,6 +112,10 @@ def f1_command(
     bundle: Annotated[Path, typer.Argument(help="a BabyAI bundle directory")],
     dataset: Annotated[Path, typer.Argument(help="a dataset of held-out trajectories")],
     name: Annotated[str, typer.Option(help="the row's name (and file f1-NAME.json)")] = "",
+    setting: Annotated[
+        str | None, typer.Option(help="the evaluated setting the data belongs to (for the table)")
+    ] = None,
+    part: Annotated[str | None, typer.Option(help="train or test (for the table)")] = None,
     limit: Annotated[int | None, typer.Option(help="at most N trajectories")] = None,
     max_offset: Annotated[int, typer.Option(help="columns k .. k+N")] = 5,
     threshold: Annotated[
@@ -123,10 +127,16 @@ def f1_command(
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
     """Feasibility F1 from s_k along the recorded actions, at offsets k .. k+5."""
+    from parl.errors import InputError
     from parl.eval.f1 import bundle_f1
     from parl.eval.report import f1_markdown, write_summary
+    from parl.eval.tasks import eval_setting
 
-    label = name or dataset.name
+    if setting is not None:
+        eval_setting(setting)
+    if part not in (None, "train", "test"):
+        raise InputError(f"--part is train or test, not {part!r}")
+    label = name or (f"{setting}-{part}" if setting and part else dataset.name)
     table = bundle_f1(
         str(bundle),
         str(dataset),
@@ -136,6 +146,7 @@ def f1_command(
         threshold=threshold,
         progress=progress,
     )
+    table.update(setting=setting, part=part)
     typer.echo(f1_markdown(table))
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)

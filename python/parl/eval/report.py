@@ -78,20 +78,45 @@ def success_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _pct(value: float | None) -> str:
+    return _fmt(None if value is None else 100 * value, 2)
+
+
 def f1_markdown(table: dict[str, Any]) -> str:
     """One F1 table (the form of the paper's Table 3) in Markdown, in percent."""
     offsets = table["offsets"]
-    head = (
-        "| Data | Avg. | "
-        + " | ".join(f"k+{o['offset']}" if o["offset"] else "k" for o in offsets)
-        + " |"
-    )
+    cols = " | ".join(f"k+{o['offset']}" if o["offset"] else "k" for o in offsets)
+    head = f"| Data | Avg. | {cols} |"
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
-    cells = " | ".join(_fmt(None if o["f1"] is None else 100 * o["f1"], 2) for o in offsets)
-    avg = table["average_f1"]
-    lines.append(f"| {table['name']} | {_fmt(None if avg is None else 100 * avg, 2)} | {cells} |")
+    cells = " | ".join(_pct(o["f1"]) for o in offsets)
+    lines.append(f"| {table['name']} | {_pct(table['average_f1'])} | {cells} |")
     support = " | ".join(f"{o['positives']}+/{o['negatives']}-" for o in offsets)
     lines.append(f"| labels (feasible+/infeasible-) | | {support} |")
+    return "\n".join(lines)
+
+
+def f1_paper_table(tables: list[dict[str, Any]]) -> str:
+    """Rows per setting as in the paper's Table 3: train average, test average, test k..k+5.
+
+    Tables carry ``setting`` and ``part`` (``train``/``test``); others are left out.
+    """
+    by = {(t.get("setting"), t.get("part")): t for t in tables}
+    order = [s for s in EVAL_SETTINGS if (s, "train") in by or (s, "test") in by]
+    if not order:
+        return ""
+    width = max(len(t["offsets"]) for t in tables)
+    cols = " | ".join("$k$" if i == 0 else f"$k+{i}$" for i in range(width))
+    head = f"| Setting | Generalisation | Train Avg. | Test Avg. | {cols} |"
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for s in order:
+        train, test = by.get((s, "train")), by.get((s, "test"))
+        cells = [_pct(o["f1"]) for o in test["offsets"]] if test else []
+        cells += ["–"] * (width - len(cells))
+        spec = EVAL_SETTINGS[s]
+        lines.append(
+            f"| {spec.setting} | {spec.split} | {_pct(train['average_f1']) if train else '–'}"
+            f" | {_pct(test['average_f1']) if test else '–'} | {' | '.join(cells)} |"
+        )
     return "\n".join(lines)
 
 
@@ -152,7 +177,17 @@ def write_summary(out_dir: str | Path) -> dict[str, Path]:
         ]
         paths["chart"] = plot_success(results, out / "success.png")
     if f1:
-        md += ["## Feasibility F1 (percent), from s_k along the recorded actions", ""]
+        md += [
+            "## Feasibility F1 (percent)",
+            "",
+            "From each state s_k of a trajectory the latent is rolled along the recorded actions;"
+            " column k+i scores a_{k+i} (feasible is the positive class, threshold"
+            f" {f1[0].get('threshold', 0.5)}). Avg. pools all columns.",
+            "",
+        ]
+        paper = f1_paper_table(f1)
+        if paper:
+            md += [paper, "", "Per dataset, with the label counts:", ""]
         for t in f1:
             md += [f1_markdown(t), ""]
     paths["markdown"] = _write(out / "results.md", "\n".join(md))
