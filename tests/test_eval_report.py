@@ -140,3 +140,17 @@ def test_eval_f1_cli(tmp_path: Path, babyai_bundle: Path, held_out: Path) -> Non
     assert len(row.strip("|").split("|")) == 4 + 6
     bad = runner.invoke(app, ["eval", "f1", str(babyai_bundle), str(held_out), "--part", "dev"])
     assert bad.exit_code != 0
+
+
+def test_sweep_runs_on_validation_seeds(tmp_path: Path, babyai_bundle: Path) -> None:
+    out = tmp_path / "sweep.json"
+    args = ["eval", "sweep", str(babyai_bundle), "-s", "key-door", "--beams", "2,4"]
+    res = runner.invoke(app, [*args, "--tasks", "2", "--out", str(out), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads(out.read_text())
+    assert [r["beam_width"] for r in rows] == [2, 4] and all(r["tasks"] == 2 for r in rows)
+    assert "| key-door | 4 | 8 | 0.5 | 2 |" in res.output
+    from parl.eval.sweep import VALIDATION_SEED
+    from parl.eval.tasks import TEST_SEED
+
+    assert VALIDATION_SEED >= TEST_SEED + 1000

@@ -165,3 +165,41 @@ def report_command(
 
     for p in write_summary(out).values():
         typer.echo(str(p))
+
+
+def _numbers(text: str, kind: type) -> list:
+    return [kind(x) for x in text.split(",") if x.strip()]
+
+
+@eval_app.command("sweep")
+def sweep_command(
+    bundle: Annotated[Path, typer.Argument(help="a BabyAI bundle directory")],
+    setting: Annotated[str, typer.Option("--setting", "-s", help="the setting to sweep")],
+    beams: Annotated[str, typer.Option(help="beam widths, comma-separated")] = "8,16",
+    horizons: Annotated[str, typer.Option(help="horizons, comma-separated")] = "8",
+    thresholds: Annotated[str, typer.Option(help="accept thresholds, comma-separated")] = "0.5",
+    tasks: Annotated[int, typer.Option(help="validation tasks per point")] = 50,
+    seed: Annotated[int | None, typer.Option(help="first validation seed")] = None,
+    out: Annotated[Path | None, typer.Option(help="JSON file to append the rows to")] = None,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """Success and planning time over a grid of search settings, on validation tasks."""
+    from parl.eval.sweep import VALIDATION_SEED, sweep, sweep_markdown
+
+    rows = sweep(
+        bundle,
+        setting,
+        beams=_numbers(beams, int),
+        horizons=_numbers(horizons, int),
+        thresholds=_numbers(thresholds, float),
+        num_tasks=tasks,
+        seed=VALIDATION_SEED if seed is None else seed,
+        progress=progress,
+    )
+    for r in rows:
+        r["bundle"] = str(bundle)
+    typer.echo(sweep_markdown(rows))
+    if out is not None:
+        old = json.loads(out.read_text()) if out.is_file() else []
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(old + rows, indent=1))
