@@ -1,0 +1,171 @@
+"""The gymnasium base of the two kitchen settings.
+
+* **Observation**: ``{"points": float32 (11, 512, 6), "object_mask": int8 (11,)}`` in the
+  layout of :mod:`parl.envs.kitchen.observation`.
+* **Actions**: ``Discrete(360)``, the index of an abstract action in :data:`SCHEMA` order,
+  executed by the floating-gripper primitive (:mod:`parl.envs.kitchen.world`). An action on an
+  object absent from the scene is infeasible (``info["reason"]`` says why), not an error.
+* **Reward**: 1 when an action matching the goal succeeds, else 0.
+* **Termination**: that success; truncation after ``max_steps`` abstract actions (5, as the
+  paper's evaluation).
+
+``reset`` draws scenes until the setting's task (:meth:`KitchenEnv._task`) accepts one; its
+``info`` holds the mission, the goal and the planner's shortest plan. ``render()`` (render mode
+``"rgb_array"``) returns a picture from a front camera.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from parl.actions import AbstractAction
+from parl.envs.kitchen.cameras import Camera, render
+from parl.envs.kitchen.observation import (
+    NUM_SLOTS,
+    OBS_SHAPE,
+    CameraConfig,
+    Observation,
+    observe,
+)
+from parl.envs.kitchen.scene import Scene, SceneOptions, sample_scene
+from parl.envs.kitchen.world import SCHEMA, KitchenWorld
+from parl.errors import ParlError
+
+MAX_STEPS = 5
+MAX_TRIES = 200
+BOUND = 5.0  # |coordinate| bound of the observation space (the kitchen spans about 2 m)
+PREPOSITION = {"sink": "in", "cabinet": "in"}
+
+
+def describe(action: AbstractAction) -> str:
+    """An instruction for one action: "place the red bowl in the sink", "pick up ... from"."""
+    obj = " ".join(w for w in action._display[0]).replace("-", " ")
+    loc = next(iter(action.args[1])).replace("-", " ")
+    if action.verb == "pick":
+        return f"pick up the {obj} from the {loc}"
+    prep = PREPOSITION.get(next(iter(action.args[1])), "on")
+    return f"place the {obj} {prep} the {loc}"
+
+
+class KitchenEnv(gym.Env):
+    """A kitchen setting; subclasses define :attr:`setting` and :meth:`_task`."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 2}
+    setting: ClassVar[str] = ""
+
+    def __init__(
+        self,
+        family: str = "train",
+        variants: tuple[int, ...] | list[int] = (0, 1),
+        withhold: tuple[str, ...] | list[str] = (),
+        require: tuple[str, ...] | list[str] = (),
+        min_objects: int = 2,
+        max_objects: int = 4,
+        width: int = 320,
+        height: int = 240,
+        sampling: str = "random",
+        max_steps: int = MAX_STEPS,
+        render_mode: str | None = None,
+        decor: bool = False,
+    ) -> None:
+        self.options = SceneOptions(
+            self.setting,
+            family,
+            tuple(variants),
+            tuple(withhold),
+            tuple(require),
+            min_objects,
+            max_objects,
+        )
+        self.camera = CameraConfig(width, height, sampling)
+        self.max_steps = max_steps
+        self.render_mode = render_mode
+        self.world = KitchenWorld(decor=decor)
+        self.observation_space = spaces.Dict(
+            {
+                "points": spaces.Box(-BOUND, BOUND, OBS_SHAPE, np.float32),
+                "object_mask": spaces.MultiBinary(NUM_SLOTS),
+            }
+        )
+        self.action_space = spaces.Discrete(len(SCHEMA.actions))
+        self.goal: AbstractAction | None = None
+        self.mission = ""
+        self.plan: list[AbstractAction] = []
+        self.steps = 0
+        self.scene_seed = 0
+        self.last: Observation | None = None
+
+    # ----- the setting's task ----------------------------------------------------------------
+    def _task(self, rng: np.random.Generator) -> tuple[AbstractAction, list[AbstractAction]] | None:
+        """A goal and its shortest plan in the built scene, or None to draw another scene."""
+        raise NotImplementedError
+
+    def _scene(self, rng: np.random.Generator) -> Scene:
+        return sample_scene(rng, self.options)
+
+    # ----- gymnasium -------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        for _ in range(MAX_TRIES):
+            self.scene_seed = int(self.np_random.integers(0, 2**31 - 1))
+            rng = np.random.default_rng(self.scene_seed)
+            scene = self._scene(rng)
+            self.world.build(scene.layout, scene.specs, scene.locations, self.scene_seed, rng)
+            if not self.world.specs:
+                continue
+            task = self._task(rng)
+            if task is not None:
+                break
+        else:
+            raise ParlError(f"no {self.setting} task found in {MAX_TRIES} scenes")
+        self.goal, self.plan = task
+        self.mission = describe(self.goal)
+        self.steps = 0
+        return self._observe(), self._info()
+
+    def step(self, action: int):
+        a = SCHEMA.actions[int(action)]
+        out = self.world.execute(a, self.steps)
+        self.steps += 1
+        assert self.goal is not None
+        done = out.success and self.goal.matches(a)
+        info = {**self._info(), "action": str(a), "feasible": out.success, "reason": out.reason}
+        truncated = not done and self.steps >= self.max_steps
+        return self._observe(), float(done), done, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        return self.picture()
+
+    def close(self) -> None:
+        self.world.close()
+
+    # ----- helpers ---------------------------------------------------------------------------
+    def picture(self, width: int = 640, height: int = 480) -> np.ndarray:
+        """An RGB picture of the scene (uint8 [height, width, 3]) from the front."""
+        lay = self.world.layout
+        assert lay is not None
+        cam = Camera("picture", (0.0, -lay.depth - 1.6, lay.height + 0.9),
+                     (0.0, -lay.depth / 2, lay.height + 0.2), 55.0)  # fmt: skip
+        return render(self.world.client, cam, width, height).rgb
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        rng = np.random.default_rng([self.scene_seed, 0x0B5, self.steps])
+        self.last = observe(self.world, self.camera, rng)
+        return {"points": self.last.points, "object_mask": self.last.object_mask.astype(np.int8)}
+
+    def _info(self) -> dict[str, Any]:
+        return {
+            "mission": self.mission,
+            "goal": str(self.goal),
+            "plan": [str(a) for a in self.plan],
+            "objects": [s.name for s in self.world.specs],
+            "locations": self.world.locations(),
+            "held": None if self.world.held is None else self.world.specs[self.world.held].name,
+            "steps": self.steps,
+        }
