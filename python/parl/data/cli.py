@@ -38,7 +38,8 @@ def info(
         typer.echo(json.dumps(data, indent=2))
         return
     shards = f"{data['shards']}" + (f" of {expected}" if expected else "")
-    typer.echo(f"{data['path']}: {data['setting']}, {shards} shards")
+    typer.echo(f"{data['path']}: {data['domain']} {data['setting']}, {shards} shards")
+    typer.echo(f"  states: {data['states']} x {data['state_shape']} {data['state_dtype']}")
     for key in (
         "trajectories",
         "successful_trajectories",
@@ -96,6 +97,45 @@ def collect(
             if value:
                 options[key] = value
         config = CollectConfig(setting, num, seed, failure_prob, shard_size, options)
+        start = time.perf_counter()
+        run(out, config, workers=workers, progress=not quiet)
+        elapsed = time.perf_counter() - start
+    except ParlError as exc:
+        _fail(exc)
+        return
+    typer.echo(f"collected {out} in {elapsed:.1f} s")
+
+
+@app.command("collect-kitchen")
+def collect_kitchen(
+    setting: Annotated[str, typer.Argument(help="all-objects or sink")],
+    out: Annotated[Path, typer.Argument(help="dataset directory (resumed if it exists)")],
+    scenes: Annotated[int, typer.Option("--scenes", "-n", help="number of scenes")] = 100,
+    workers: Annotated[int, typer.Option("--workers", "-w")] = 2,
+    seed: Annotated[int, typer.Option(help="scene i uses seed + i")] = 0,
+    shard_size: Annotated[int, typer.Option(help="scenes per shard")] = 40,
+    failure_keep: Annotated[float, typer.Option(help="share of failed probes kept")] = 0.5,
+    split: Annotated[
+        str | None, typer.Option(help="paper split as SPLIT/PART, e.g. new-environment/train")
+    ] = None,
+    width: Annotated[int, typer.Option(help="camera image width")] = 320,
+    height: Annotated[int, typer.Option(help="camera image height")] = 240,
+    sampling: Annotated[str, typer.Option(help="random or fps")] = "random",
+    quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
+) -> None:
+    """Collect kitchen interaction data (3 x 6 actions per scene, plus failures) on N workers."""
+    from parl.data.collect import collect as run
+    from parl.data.kitchen_demos import KitchenCollectConfig
+
+    try:
+        from parl.envs.kitchen.scene import split_options
+
+        options = split_options(*split.partition("/")[::2]) if split else {}
+        camera = {"width": width, "height": height, "sampling": sampling}
+        config = KitchenCollectConfig(
+            setting, scenes, seed, failure_keep=failure_keep, shard_size=shard_size,
+            options=options, camera=camera,
+        )  # fmt: skip
         start = time.perf_counter()
         run(out, config, workers=workers, progress=not quiet)
         elapsed = time.perf_counter() - start

@@ -5,6 +5,10 @@ in shard ``j // shard_size``. Workers each write whole shards atomically (tempor
 rename), so an interrupted run leaves only complete shards; running the same command again skips
 them and collects the rest: nothing is duplicated or lost. A directory collected with a different
 config is refused.
+
+The same machinery runs the kitchen collection: a config object with a ``collect_shard(directory,
+shard)`` method (and ``domain``, ``unit``) is collected through it
+(:class:`parl.data.kitchen_demos.KitchenCollectConfig`, whose unit is the scene).
 """
 
 from __future__ import annotations
@@ -92,18 +96,21 @@ def collect_shard(config: CollectConfig, directory: Path, shard: int) -> int:
     return hi - lo
 
 
-def _run_shard(args: tuple[CollectConfig, Path, int]) -> int:
-    return collect_shard(*args)
+def _run_shard(args: tuple[Any, Path, int]) -> int:
+    config, directory, shard = args
+    if hasattr(config, "collect_shard"):
+        return int(config.collect_shard(directory, shard))
+    return collect_shard(config, directory, shard)
 
 
-def _prepare(directory: Path, config: CollectConfig) -> list[int]:
+def _prepare(directory: Path, config: Any) -> list[int]:
     """Create or check ``meta.json``; remove stale temporaries; return the shards still to do."""
     directory.mkdir(parents=True, exist_ok=True)
     meta_path = directory / META
     meta = {
         "format": FORMAT,
         "schema_version": SCHEMA_VERSION,
-        "domain": "babyai",
+        "domain": getattr(config, "domain", "babyai"),
         "num_shards": config.num_shards,
         "config": config.to_json(),
     }
@@ -139,9 +146,7 @@ def _prepare(directory: Path, config: CollectConfig) -> list[int]:
     return todo
 
 
-def collect(
-    directory: str | Path, config: CollectConfig, workers: int = 2, progress: bool = True
-) -> Path:
+def collect(directory: str | Path, config: Any, workers: int = 2, progress: bool = True) -> Path:
     """Collect ``config`` into ``directory`` with ``workers`` processes, resuming if started."""
     directory = Path(directory)
     config = config.validated()
@@ -153,7 +158,7 @@ def collect(
     bar = tqdm(
         total=config.num_trajectories,
         initial=done,
-        unit="demo",
+        unit=getattr(config, "unit", "demo"),
         disable=not progress,
         desc=f"{config.setting} -> {directory.name}",
     )

@@ -19,6 +19,15 @@ Each shard (chunked, gzip-compressed) holds N trajectories, A abstract actions, 
   relative to the trajectory's ``low_offset`` int64 [N + 1].
 
 The shard's attributes repeat ``format`` and ``schema_version`` so each file is self-describing.
+
+**Domains.** A shard's ``domain`` attribute (and ``meta.json``'s ``domain``) says which schema its
+token ids use: ``"babyai"`` (the default, also for shards written before the attribute existed)
+or ``"kitchen"`` (:func:`parl.language.domains.kitchen_schema`). Kitchen shards store
+``state`` float16 [A + N, 11, 512, 6] (slot point clouds, :mod:`parl.envs.kitchen.observation`)
+plus ``object_mask`` bool [A + N, 11] on the same rows, and no low level (``low_observation`` and
+``low_action`` empty, ``segment`` zeros); their trajectories read back as
+:class:`~parl.data.kitchen_records.KitchenTrajectory`. The layout of BabyAI shards is unchanged,
+so the schema version stays 1.
 """
 
 from __future__ import annotations
@@ -47,10 +56,28 @@ def shard_name(i: int) -> str:
     return f"shard-{i:05d}.h5"
 
 
-def _schema():
-    from parl.envs.babyai import SCHEMA
+DOMAINS = ("babyai", "kitchen")
 
-    return SCHEMA
+
+def _schema(domain: str = "babyai") -> ActionSchema:
+    if domain == "babyai":
+        from parl.envs.babyai import SCHEMA
+
+        return SCHEMA
+    if domain == "kitchen":
+        from parl.language.domains import kitchen_schema
+
+        return kitchen_schema()
+    raise DatasetError(f"unknown dataset domain {domain!r}; this parl reads {', '.join(DOMAINS)}")
+
+
+def _domain_of(trajectories: Sequence[Trajectory], attrs: dict[str, Any] | None) -> str:
+    masks = {hasattr(t, "object_mask") for t in trajectories}
+    if len(masks) > 1:
+        raise DatasetError("a shard cannot mix kitchen and BabyAI trajectories")
+    if masks == {True}:
+        return "kitchen"
+    return str((attrs or {}).get("domain", "babyai"))
 
 
 def write_shard(
@@ -58,7 +85,8 @@ def write_shard(
 ) -> Path:
     """Write trajectories to ``path`` atomically (a temporary file renamed into place)."""
     path = Path(path)
-    schema = _schema()
+    domain = _domain_of(trajectories, attrs)
+    schema = _schema(domain)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     n = len(trajectories)
     action_offset = np.zeros(n + 1, np.int64)
@@ -75,6 +103,7 @@ def write_shard(
         f.attrs.update(
             {"format": FORMAT, "schema_version": SCHEMA_VERSION, "count": n, "complete": False}
         )
+        f.attrs["domain"] = domain
         for k, v in (attrs or {}).items():
             f.attrs[k] = json.dumps(v) if isinstance(v, dict | list) else v
 
@@ -101,6 +130,9 @@ def write_shard(
         put("feasible", np.asarray([x for t in trajectories for x in t.feasible], bool))
         put("state", cat([t.states for t in trajectories], obs_shape, np.uint8), rows=64)
         put("segment", cat([t.segments for t in trajectories], (), np.int64))
+        if domain == "kitchen":
+            masks = [t.object_mask for t in trajectories]  # type: ignore[attr-defined]
+            put("object_mask", cat(masks, obs_shape[:1], bool), rows=1024)
         put(
             "low_observation",
             cat([t.low_observations for t in trajectories], obs_shape, np.uint8),
@@ -165,7 +197,8 @@ class Sample:
     """A training sample: the goal, the states after each abstract action, actions, labels.
 
     ``states`` float32 [n + 1, *obs_shape] (``states[0]`` before the first action), ``actions``
-    int64 [n, K] token ids, ``feasible`` bool [n].
+    int64 [n, K] token ids, ``feasible`` bool [n]; kitchen samples add ``object_mask`` bool
+    [n + 1, 11] (None for BabyAI).
     """
 
     instruction: str
@@ -173,6 +206,7 @@ class Sample:
     states: np.ndarray
     actions: np.ndarray
     feasible: np.ndarray
+    object_mask: np.ndarray | None = None
 
 
 class Dataset:
@@ -204,7 +238,13 @@ class Dataset:
         counts = [int(f.attrs["count"]) for f in self._files]
         self._starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self._offsets = [(f["action_offset"][:], f["low_offset"][:]) for f in self._files]
-        self.schema: ActionSchema = _schema()
+        domains = {str(f.attrs.get("domain", "babyai")) for f in self._files}
+        if "domain" in self.meta:
+            domains.add(str(self.meta["domain"]))
+        if len(domains) > 1:
+            raise DatasetError(f"{self.path} mixes dataset domains {sorted(domains)}")
+        self.domain: str = domains.pop() if domains else "babyai"
+        self.schema: ActionSchema = _schema(self.domain)
 
     @property
     def config(self) -> dict[str, Any]:
@@ -243,7 +283,15 @@ class Dataset:
         a, b = int(ao[j]), int(ao[j + 1])
         sa, sb = a + j, b + j + 1
         la, lb = int(lo[j]), int(lo[j + 1])
-        return Trajectory(
+        extra: dict[str, Any] = {}
+        cls: type[Trajectory] = Trajectory
+        if self.domain == "kitchen":
+            from parl.data.kitchen_records import KitchenTrajectory
+
+            cls = KitchenTrajectory
+            extra["object_mask"] = f["object_mask"][sa:sb]
+        return cls(
+            **extra,
             index=int(f["index"][j]),
             seed=int(f["seed"][j]),
             instruction=f["instruction"][j].decode(),
@@ -269,6 +317,7 @@ class Dataset:
             states, actions = f["state"][:], f["action"][:]
             feasible, goals = f["feasible"][:], f["goal"][:]
             instructions = f["instruction"][:]
+            masks = f["object_mask"][:] if "object_mask" in f else None
             for j in range(len(ao) - 1):
                 a, b = int(ao[j]), int(ao[j + 1])
                 yield Sample(
@@ -277,6 +326,7 @@ class Dataset:
                     states=states[a + j : b + j + 1].astype(np.float32),
                     actions=actions[a:b],
                     feasible=feasible[a:b],
+                    object_mask=None if masks is None else masks[a + j : b + j + 1],
                 )
 
     def info(self) -> dict[str, Any]:
@@ -288,7 +338,11 @@ class Dataset:
         n_feasible = int(feasible.sum())
         return {
             "path": str(self.path),
+            "domain": self.domain,
             "setting": self.config.get("options", {}).get("setting"),
+            "state_shape": list(self._files[0]["state"].shape[1:]) if self._files else [],
+            "state_dtype": str(self._files[0]["state"].dtype) if self._files else "",
+            "states": int(sum(f["state"].shape[0] for f in self._files)),
             "shards": len(self._files),
             "trajectories": len(self),
             "failure_trajectories": int(self.column("failure").astype(bool).sum()),
