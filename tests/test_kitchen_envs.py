@@ -7,7 +7,6 @@ import sys
 
 import gymnasium as gym
 import numpy as np
-import pybullet as p
 import pytest
 from gymnasium.utils.env_checker import check_env
 
@@ -24,7 +23,7 @@ from parl.envs.kitchen import (
     sample_scene,
     split_options,
 )
-from parl.envs.kitchen.observation import slot_bodies
+from parl.envs.kitchen.audit import surface_errors
 from parl.errors import InputError, SchemaError, UnknownWordError
 from parl.language import goal_from_sentence
 
@@ -44,23 +43,6 @@ def build(world: KitchenWorld, seed: int, **options) -> None:
     world.build(s.layout, s.specs, s.locations, seed, rng)
 
 
-def surface_error(world: KitchenWorld, points: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Distance of each point to its slot body's surface (a 0.1 mm probe sphere's distance)."""
-    c = world.client
-    col = p.createCollisionShape(p.GEOM_SPHERE, radius=1e-4, physicsClientId=c)
-    probe = p.createMultiBody(0, col, -1, [0, 0, -9], physicsClientId=c)
-    errs = []
-    for k, body in enumerate(slot_bodies(world)):
-        if body < 0 or not mask[k]:
-            continue
-        for pt in points[k, :, :3]:
-            p.resetBasePositionAndOrientation(probe, pt.tolist(), [0, 0, 0, 1], physicsClientId=c)
-            cps = p.getClosestPoints(probe, body, 0.05, physicsClientId=c)
-            errs.append(abs(min(cp[8] for cp in cps) + 1e-4) if cps else 0.05)
-    p.removeBody(probe, physicsClientId=c)
-    return np.asarray(errs)
-
-
 @pytest.mark.parametrize("size", [(160, 120), (96, 72)])
 def test_point_clouds_lie_within_2mm_of_the_true_surfaces(world, size):
     errs = []
@@ -71,7 +53,7 @@ def test_point_clouds_lie_within_2mm_of_the_true_surfaces(world, size):
         n = 5 + len(world.bodies)
         assert obs.object_mask[:5].all() and not obs.object_mask[n:].any()
         assert not obs.points[~obs.object_mask].any()
-        errs.append(surface_error(world, obs.points[:, ::2], obs.object_mask))
+        errs.append(surface_errors(world, obs, stride=2))
     errs = np.concatenate(errs)
     assert len(errs) > 5000 and errs.max() < 0.002, errs.max()
 
@@ -178,6 +160,9 @@ def test_picture_for_gifs():
     env.reset(seed=1)
     img = env.render()
     assert img.shape == (480, 640, 3) and img.dtype == np.uint8 and img.std() > 10
+    images = env.camera_images()
+    assert len(images) == 6 and images["sink"].rgb.shape == (72, 96, 3)
+    assert images["front"].seg.shape == images["front"].depth.shape == (72, 96)
     env.close()
 
 

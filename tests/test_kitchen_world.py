@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-import pybullet as p
 import pytest
 
 pytest.importorskip("pybullet")
@@ -20,6 +19,7 @@ from parl.envs.kitchen import (  # noqa: E402
     sample_scene,
     shortest_plan,
 )
+from parl.envs.kitchen.audit import clearance, inside  # noqa: E402
 from parl.envs.kitchen.world import DROP  # noqa: E402
 
 
@@ -106,27 +106,6 @@ def scene(world: KitchenWorld, seed: int, setting: str = "all-objects"):
     s = sample_scene(rng, SceneOptions(setting, min_objects=3))
     world.build(s.layout, s.specs, s.locations, seed, rng)
     return rng
-
-
-def clearance(world: KitchenWorld, body: int) -> float:
-    """The smallest distance from ``body`` to any other body (negative: penetration)."""
-    best = np.inf
-    others = [*world.fixtures.values(), *world.bodies]
-    for other in others:
-        if other == body:
-            continue
-        pts = p.getClosestPoints(body, other, 0.05, physicsClientId=world.client)
-        if pts:
-            best = min(best, min(c[8] for c in pts))
-    return best
-
-
-def inside(world: KitchenWorld, i: int, loc: str) -> bool:
-    r = world.regions[loc]
-    lo, hi = p.getAABB(world.bodies[i], -1, physicsClientId=world.client)
-    ok = r.xmin - 1e-6 <= lo[0] and hi[0] <= r.xmax + 1e-6 and r.ymin - 1e-6 <= lo[1]
-    ok = ok and hi[1] <= r.ymax + 1e-6 and abs(lo[2] - r.z) < 0.004
-    return ok and (r.zmax is None or hi[2] <= r.zmax)
 
 
 def test_after_one_second_of_physics_no_placed_object_moved_more_than_5mm(world):

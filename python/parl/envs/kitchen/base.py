@@ -11,7 +11,8 @@
 
 ``reset`` draws scenes until the setting's task (:meth:`KitchenEnv._task`) accepts one; its
 ``info`` holds the mission, the goal and the planner's shortest plan. ``render()`` (render mode
-``"rgb_array"``) returns a picture from a front camera.
+``"rgb_array"``) returns a picture from a front camera; :meth:`KitchenEnv.camera_images` the six
+cameras' RGB-D and segmentation images.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 from gymnasium import spaces
 
 from parl.actions import AbstractAction
-from parl.envs.kitchen.cameras import Camera, render
+from parl.envs.kitchen.cameras import Camera, Image, default_cameras, render
 from parl.envs.kitchen.observation import (
     NUM_SLOTS,
     OBS_SHAPE,
@@ -153,6 +154,13 @@ class KitchenEnv(gym.Env):
         cam = Camera("picture", (0.0, -lay.depth - 1.6, lay.height + 0.9),
                      (0.0, -lay.depth / 2, lay.height + 0.2), 55.0)  # fmt: skip
         return render(self.world.client, cam, width, height).rgb
+
+    def camera_images(self) -> dict[str, Image]:
+        """The six cameras' current RGB-D + segmentation images (the observation's source)."""
+        obs = observe(self.world, self.camera, np.random.default_rng(0), keep_images=True)
+        assert obs.images is not None and self.world.layout is not None
+        names = [c.name for c in default_cameras(self.world.layout)]
+        return dict(zip(names, obs.images, strict=True))
 
     def _observe(self) -> dict[str, np.ndarray]:
         rng = np.random.default_rng([self.scene_seed, 0x0B5, self.steps])

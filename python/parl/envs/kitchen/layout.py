@@ -186,7 +186,7 @@ class KitchenLayout:
         are not objects, and leaving them out of the renderer halves its cost.
         """
         h, d = self.height, self.depth
-        stone, wood, steel = COLOURS["stone"], COLOURS["wood"], COLOURS["steel"]
+        stone, wood = COLOURS["stone"], COLOURS["wood"]
         bodies: dict[str, int] = {}
 
         def counter(x: tuple[float, float]) -> int:
@@ -215,6 +215,9 @@ class KitchenLayout:
                 stone,
             )
         )
+        panel = (h - slab - below) / 2  # closes the unit's front below the counter slab
+        half_x = (sx1 - sx0) / 2
+        unit.append(box((cx, -d + WALL / 2, below + panel), (half_x, WALL / 2, panel), wood))
         if back < 0:
             unit.append(
                 box((cx, back / 2, h - slab / 2), ((sx1 - sx0) / 2, -back / 2, slab / 2), stone)
@@ -224,7 +227,6 @@ class KitchenLayout:
         wall = [box(((x0 + x1) / 2, 0.05, 1.25), ((x1 - x0) / 2, 0.05, 1.25), COLOURS["plaster"])]
         bodies["wall"] = create_body(client, wall, visual=decor)
         bodies["floor"] = self._floor(client, x0, x1, decor)
-        del steel
         return bodies
 
     def _basin(self, s: Region) -> list[Part]:

@@ -14,7 +14,9 @@ the gripper collides when it comes within :data:`CLEARANCE` of another body):
 * ``(place X L)``: X is held and some sampled pose inside L (random yaw, footprint inside the
   region rectangle, 2 mm above its surface, below the cabinet roof) is collision-free and admits
   a grasp whose approach path (the retreat in reverse) is free. The held object may be regrasped,
-  so place may use any grasp of X. Capacity follows from geometry: a full region has no pose.
+  so place may use any grasp of X. Capacity follows from geometry: a full region has no pose, and
+  the cabinet takes objects up to its interior height less 8 mm (2 mm drop gap, 5 mm lift to slide
+  out, 1 mm clearance).
 
 The held object is parked, upright and static, at a holding pose in front of the counters
 (visible to the cameras). Placement samples derive from ``(scene seed, step, action)`` so that a
@@ -24,7 +26,7 @@ plan simulated by the planner replays identically in the environment.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
@@ -34,7 +36,7 @@ from parl.envs.kitchen.geometry import create_body, yaw_quat
 from parl.envs.kitchen.gripper import PARK, PREGRASP, create_gripper
 from parl.envs.kitchen.layout import LOCATIONS, KitchenLayout, Region
 from parl.envs.kitchen.objects import MASS, Grasp, ObjectSpec
-from parl.errors import InputError, ParlError, SchemaError, UnknownWordError
+from parl.errors import InputError, SchemaError, UnknownWordError
 from parl.language.domains import kitchen_schema
 
 CLEARANCE = 0.001
@@ -62,7 +64,6 @@ class Snapshot:
 
     poses: list[Pose]
     held: int | None
-    extra: dict = field(default_factory=dict)
 
 
 class KitchenWorld:
@@ -327,34 +328,26 @@ class KitchenWorld:
 
     def _motion_free(self, i: int, g: Grasp, region: Region) -> bool:
         """Pre-grasp, grasp and retreat of grasp ``g`` on object ``i`` where it is now."""
-        c, body, grip = self.client, self.bodies[i], self.gripper
+        body, grip = self.bodies[i], self.gripper
         obj_pose = self._pose(body)
         gpos, gorn = self._grasp_pose(obj_pose, g)
         axis = np.asarray(p.getMatrixFromQuaternion(gorn)).reshape(3, 3)[:, 2]
-        ok = True
         try:
-            self._set_pose(grip, (tuple(np.asarray(gpos) - PREGRASP * axis), gorn))
-            if self.collides(grip):
-                ok = False
-                return ok
-            self._set_pose(grip, (gpos, gorn))
-            if self.collides(grip):
-                ok = False
-                return ok
-            d = np.asarray(region.open_dir)
+            for back in (PREGRASP, 0.0):  # the open fingers must straddle the object
+                self._set_pose(grip, (tuple(np.asarray(gpos) - back * axis), gorn))
+                if self.collides(grip):
+                    return False
             lift = np.array([0.0, 0.0, LIFT])
             for dist in RETREAT:
-                off = lift + dist * d
+                off = lift + dist * np.asarray(region.open_dir)
                 self._set_pose(grip, (tuple(np.asarray(gpos) + off), gorn))
                 self._set_pose(body, (tuple(np.asarray(obj_pose[0]) + off), obj_pose[1]))
                 if self.collides(grip, (body,)) or self.collides(body, (grip,)):
-                    ok = False
-                    return ok
-            return ok
+                    return False
+            return True
         finally:
             self._set_pose(body, obj_pose)
             self._set_pose(grip, (PARK, (0.0, 0.0, 0.0, 1.0)))
-            del c
 
     def _free_grasp(self, i: int, region: Region) -> Grasp | None:
         for g in self.specs[i].grasps():
@@ -399,12 +392,3 @@ class KitchenWorld:
                 return pose, g
         self._set_pose(body, start)
         return None
-
-
-def check_location(word: str) -> str:
-    if word not in LOCATIONS:
-        raise UnknownWordError([word], LOCATIONS, "location")
-    return word
-
-
-__all__ = ["CLEARANCE", "KitchenWorld", "Outcome", "ParlError", "Snapshot", "check_location"]
