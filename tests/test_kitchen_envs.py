@@ -168,6 +168,8 @@ def test_picture_for_gifs():
 
 def test_splits():
     assert split_options("new-environment", "test") == {"family": "heldout", "variants": (2,)}
+    paper = split_options("paper", "train")
+    assert paper["family"] == "train" and paper["withhold"] == ("red bowl",)
     train = make("all-objects", **SMALL, **split_options("novel-combination", "train"))
     test = make("all-objects", **SMALL, **split_options("novel-combination", "test"))
     new = make("sink", **SMALL, **split_options("new-environment", "test"))
@@ -199,8 +201,17 @@ def test_bad_input_gives_clear_errors(world):
     with pytest.raises(InputError, match="there is no"):
         world.execute(A.of("pick", missing, "sink"), strict=True)
     assert not world.execute(A.of("pick", missing, "sink")).success
+    with pytest.raises(SchemaError, match="one colour and one type"):
+        world.resolve(A.of("pick", "bowl", "sink"))
     with pytest.raises(InputError, match="setting"):
         make("garage")
+    env = make("sink", **SMALL)
+    with pytest.raises(InputError, match="reset"):
+        env.step(0)
+    env.reset(seed=0)
+    with pytest.raises(InputError, match="outside"):
+        env.step(360)
+    env.close()
     with pytest.raises(InputError, match="family"):
         make("sink", family="mansion")
     with pytest.raises(UnknownWordError, match="bowel"):

@@ -34,7 +34,7 @@ from parl.envs.kitchen.observation import (
 )
 from parl.envs.kitchen.scene import Scene, SceneOptions, sample_scene
 from parl.envs.kitchen.world import SCHEMA, KitchenWorld
-from parl.errors import ParlError
+from parl.errors import InputError, ParlError
 
 MAX_STEPS = 5
 MAX_TRIES = 200
@@ -129,10 +129,13 @@ class KitchenEnv(gym.Env):
         return self._observe(), self._info()
 
     def step(self, action: int):
+        if not 0 <= int(action) < len(SCHEMA.actions):
+            raise InputError(f"action {action} is outside Discrete({len(SCHEMA.actions)})")
+        if self.goal is None:
+            raise InputError("call reset() before step()")
         a = SCHEMA.actions[int(action)]
         out = self.world.execute(a, self.steps)
         self.steps += 1
-        assert self.goal is not None
         done = out.success and self.goal.matches(a)
         info = {**self._info(), "action": str(a), "feasible": out.success, "reason": out.reason}
         truncated = not done and self.steps >= self.max_steps

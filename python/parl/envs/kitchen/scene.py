@@ -116,8 +116,11 @@ def sample_scene(rng: np.random.Generator, options: SceneOptions) -> Scene:
 
 def split_options(name: str, part: str) -> dict[str, Any]:
     """:class:`SceneOptions` keywords of a paper split: ``new-environment`` or
-    ``novel-combination``, part ``train`` or ``test``."""
+    ``novel-combination``, part ``train`` or ``test``; ``paper/train`` is the training side of
+    both at once (training layouts and instances, no red bowl), so one training set per setting
+    serves both test splits."""
     table = {
+        ("paper", "train"): {"family": "train", "variants": (0, 1), "withhold": ("red bowl",)},
         ("new-environment", "train"): {"family": "train", "variants": (0, 1)},
         ("new-environment", "test"): {"family": "heldout", "variants": (2,)},
         ("novel-combination", "train"): {"withhold": ("red bowl",)},

@@ -35,7 +35,7 @@ from parl.actions import AbstractAction
 from parl.envs.kitchen.geometry import create_body, yaw_quat
 from parl.envs.kitchen.gripper import PARK, PREGRASP, create_gripper
 from parl.envs.kitchen.layout import LOCATIONS, KitchenLayout, Region
-from parl.envs.kitchen.objects import MASS, Grasp, ObjectSpec
+from parl.envs.kitchen.objects import CATEGORIES, COLOUR_NAMES, MASS, Grasp, ObjectSpec
 from parl.errors import InputError, SchemaError, UnknownWordError
 from parl.language.domains import kitchen_schema
 
@@ -213,6 +213,10 @@ class KitchenWorld:
         locs = sorted(obj & set(LOCATIONS)) or sorted(loc - set(LOCATIONS))
         if locs or len(loc) != 1:
             raise SchemaError(f"{action}: the second argument must be exactly one location")
+        colours = [w for w in obj if w in COLOUR_NAMES]
+        kinds = [w for w in obj if w in CATEGORIES]
+        if len(colours) != 1 or len(kinds) != 1 or len(obj) != 2:
+            raise SchemaError(f"{action}: the object must be one colour and one type")
         i = self.find(obj)
         if i is None:
             present = ", ".join(s.name for s in self.specs) or "nothing"
