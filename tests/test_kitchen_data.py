@@ -64,6 +64,9 @@ def test_collection_follows_the_appendix_and_labels_replay(setting):
             w = replay_world(cfg, scene)
             snaps = [w.snapshot()]
             for k, a in enumerate(m.actions):
+                assert m.labels[k, SCHEMA.action_index[a]]
+                expected = {SCHEMA.action_index[b] for b in w.feasible_actions(k)}
+                assert set(np.flatnonzero(m.labels[k])) == expected
                 assert w.execute(a, k).success
                 snaps.append(w.snapshot())
             for f in failures:
@@ -74,6 +77,8 @@ def test_collection_follows_the_appendix_and_labels_replay(setting):
                 assert f.actions[:-1] == m.actions[j : j + n]
                 w.restore(snaps[j + n])
                 assert not w.check(f.actions[-1], j + n).success
+                assert not f.labels[-1, SCHEMA.action_index[f.actions[-1]]]
+                assert np.array_equal(f.labels[-1], m.labels[j + n])
         assert any(f for _, f in main) or scene == 0
     share = float(np.mean(sink_share))
     assert share > (0.4 if setting == "sink" else 0.0), share
@@ -94,6 +99,7 @@ def test_dataset_round_trip_parallel_resume_and_info(tmp_path):
             assert a.instruction == b.instruction and a.goal == b.goal
             assert np.array_equal(a.states, b.states)
             assert np.array_equal(a.object_mask, b.object_mask)
+            assert np.array_equal(a.labels, b.labels) and b.labels.shape[1] == 360
         s = next(ds.samples())
         assert s.states.dtype == np.float32 and s.object_mask.shape == (len(s.states), 11)
         info = ds.info()

@@ -24,8 +24,9 @@ The shard's attributes repeat ``format`` and ``schema_version`` so each file is 
 token ids use: ``"babyai"`` (the default, also for shards written before the attribute existed)
 or ``"kitchen"`` (:func:`parl.language.domains.kitchen_schema`). Kitchen shards store
 ``state`` float16 [A + N, 11, 512, 6] (slot point clouds, :mod:`parl.envs.kitchen.observation`)
-plus ``object_mask`` bool [A + N, 11] on the same rows, and no low level (``low_observation`` and
-``low_action`` empty, ``segment`` zeros); their trajectories read back as
+plus ``object_mask`` bool [A + N, 11] and ``labels`` bool [A + N, 360] (the simulated
+feasibility of every schema action in that state) on the same rows, and no low level
+(``low_observation`` and ``low_action`` empty, ``segment`` zeros); they read back as
 :class:`~parl.data.kitchen_records.KitchenTrajectory`. The layout of BabyAI shards is unchanged,
 so the schema version stays 1.
 """
@@ -133,6 +134,8 @@ def write_shard(
         if domain == "kitchen":
             masks = [t.object_mask for t in trajectories]  # type: ignore[attr-defined]
             put("object_mask", cat(masks, obs_shape[:1], bool), rows=1024)
+            labels = [t.labels for t in trajectories]  # type: ignore[attr-defined]
+            put("labels", cat(labels, (len(schema.actions),), bool), rows=1024)
         put(
             "low_observation",
             cat([t.low_observations for t in trajectories], obs_shape, np.uint8),
@@ -290,6 +293,7 @@ class Dataset:
 
             cls = KitchenTrajectory
             extra["object_mask"] = f["object_mask"][sa:sb]
+            extra["labels"] = f["labels"][sa:sb]
         return cls(
             **extra,
             index=int(f["index"][j]),

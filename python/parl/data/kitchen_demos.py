@@ -15,11 +15,13 @@ abstract actions, each from the same initial state:
   have different lengths; the state after a failed action is the state before it). Probes that
   succeed are not recorded (that would cost a render per probe).
 
-Each trajectory's instruction narrates its actions ("pick up the red bowl from the sink, then
-place the red bowl on the left counter, ..."); its goal is its last action; ``plan_length`` is
-its number of actions; ``index`` is the scene index. Every state is rendered by the six cameras
-and converted to slot point clouds (stored float16); the initial state is rendered once per
-scene. Every choice derives from the seed, so a shard is reproducible.
+Every stored state also carries the simulated feasibility of all 360 schema actions (``labels``:
+the feasible picks and places found by the simulator at that step; actions on absent objects are
+infeasible). Each trajectory's instruction narrates its actions ("pick up the red bowl from the
+sink, then place the red bowl on the left counter, ..."); its goal is its last action;
+``plan_length`` is its number of actions; ``index`` is the scene index. Every state is rendered by
+the six cameras and converted to slot point clouds (stored float16); the initial state is
+rendered once per scene. Every choice derives from the seed, so a shard is reproducible.
 """
 
 from __future__ import annotations
@@ -156,7 +158,7 @@ def _trajectory(
     seed: int,
     actions: list[AbstractAction],
     feasible: list[bool],
-    states: list[tuple[np.ndarray, np.ndarray]],
+    states: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
     failure: bool,
 ) -> KitchenTrajectory:
     points = np.stack([s[0] for s in states])
@@ -172,13 +174,14 @@ def _trajectory(
         success=not failure,
         failure=failure,
         object_mask=np.stack([s[1] for s in states]),
+        labels=np.stack([s[2] for s in states]),
         **no_low_level(points),
     )
 
 
 def collect_scene(world, config: KitchenCollectConfig, scene_index: int) -> list[KitchenTrajectory]:
     """The trajectories of one scene (main ones first, each followed by its failures)."""
-    from parl.envs.kitchen import CameraConfig, SceneOptions, observe, sample_scene
+    from parl.envs.kitchen import SCHEMA, CameraConfig, SceneOptions, observe, sample_scene
 
     seed = config.seed + scene_index
     rng = np.random.default_rng([seed, 0x5CE7E])
@@ -192,9 +195,13 @@ def collect_scene(world, config: KitchenCollectConfig, scene_index: int) -> list
         raise ParlError(f"scene {scene_index}: no object could be placed")
     camera = CameraConfig(**config.camera)
 
-    def state(t: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    def state(t: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Point clouds, mask, and the feasibility of every action as step ``k``."""
         obs = observe(world, camera, np.random.default_rng([seed, 0x0B5, t, k]))
-        return obs.points.astype(np.float16), obs.object_mask
+        labels = np.zeros(len(SCHEMA.actions), bool)
+        for a in world.feasible_actions(k):
+            labels[SCHEMA.action_index[a]] = True
+        return obs.points.astype(np.float16), obs.object_mask, labels
 
     initial, s0 = world.snapshot(), state(0, 0)
     out: list[KitchenTrajectory] = []
@@ -203,15 +210,16 @@ def collect_scene(world, config: KitchenCollectConfig, scene_index: int) -> list
         states, actions = [s0], []
         failures = []
         for k in range(config.actions_per_trajectory):
+            labels = states[-1][2]  # the feasibility of every action as step k
             probe = _probe(world, rng)
-            if not world.check(probe, k).success and rng.random() < config.failure_keep:
+            if not labels[SCHEMA.action_index[probe]] and rng.random() < config.failure_keep:
                 j = int(rng.integers(0, k + 1))
                 acts = [*actions[j:], probe]
                 feas = [True] * (len(acts) - 1) + [False]
                 failures.append(
                     _trajectory(scene_index, seed, acts, feas, [*states[j:], states[-1]], True)
                 )
-            feasible = world.feasible_actions(k)
+            feasible = [SCHEMA.actions[i] for i in np.flatnonzero(labels)]
             if not feasible:
                 break
             action = _choose(config.setting, feasible, rng)
