@@ -154,8 +154,8 @@ class KitchenEnv(gym.Env):
         """An RGB picture of the scene (uint8 [height, width, 3]) from the front."""
         lay = self.world.layout
         assert lay is not None
-        cam = Camera("picture", (0.0, -lay.depth - 1.6, lay.height + 0.9),
-                     (0.0, -lay.depth / 2, lay.height + 0.2), 55.0)  # fmt: skip
+        cam = Camera("picture", (0.0, -lay.depth - 1.3, lay.height + 1.3),
+                     (0.0, -lay.depth / 2, lay.height + 0.15), 55.0)  # fmt: skip
         return render(self.world.client, cam, width, height).rgb
 
     def camera_images(self) -> dict[str, Image]:
