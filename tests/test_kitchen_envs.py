@@ -21,6 +21,7 @@ from parl.envs.kitchen import (
     make,
     observe,
     sample_scene,
+    shortest_plan,
     split_options,
 )
 from parl.envs.kitchen.audit import surface_errors
@@ -193,16 +194,20 @@ def test_bad_input_gives_clear_errors(world):
         world.resolve(A.of("place", "red bowl", "garage"))
     with pytest.raises(SchemaError):
         world.resolve(A.of("open", "red bowl", "sink"))
-    with pytest.raises(SchemaError, match="location"):
+    with pytest.raises(SchemaError, match="two location"):
         world.resolve(A.of("pick", "red bowl", "sink cabinet"))
+    with pytest.raises(SchemaError, match="cannot fill argument 1"):
+        world.resolve(A.of("pick", "red sink", "cabinet"))
     present = {s.name for s in world.specs}
     missing = next(f"{c} {t}" for c in ("red", "green", "blue") for t in ("bowl", "pan", "mug")
                    if f"{c} {t}" not in present)  # fmt: skip
     with pytest.raises(InputError, match="there is no"):
         world.execute(A.of("pick", missing, "sink"), strict=True)
     assert not world.execute(A.of("pick", missing, "sink")).success
-    with pytest.raises(SchemaError, match="one colour and one type"):
+    with pytest.raises(SchemaError, match="not a complete action"):
         world.resolve(A.of("pick", "bowl", "sink"))
+    with pytest.raises(UnknownWordError, match="bowel"):
+        shortest_plan(world, A.of("place", "red bowel", "sink"))
     with pytest.raises(InputError, match="setting"):
         make("garage")
     env = make("sink", **SMALL)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from parl.actions import AbstractAction
 from parl.envs.kitchen.layout import LOCATIONS
-from parl.envs.kitchen.world import KitchenWorld, Snapshot
+from parl.envs.kitchen.world import SCHEMA, KitchenWorld, Snapshot
 
 
 def successors(world: KitchenWorld) -> list[AbstractAction]:
@@ -34,6 +34,7 @@ def shortest_plan(
 
     The world is left as it was. ``step`` is the index the first action will execute at.
     """
+    SCHEMA.validate_pattern(goal)
     root = world.snapshot()
     frontier: list[tuple[Snapshot, list[AbstractAction]]] = [(root, [])]
     try:

@@ -35,8 +35,8 @@ from parl.actions import AbstractAction
 from parl.envs.kitchen.geometry import create_body, yaw_quat
 from parl.envs.kitchen.gripper import PARK, PREGRASP, create_gripper
 from parl.envs.kitchen.layout import LOCATIONS, KitchenLayout, Region
-from parl.envs.kitchen.objects import CATEGORIES, COLOUR_NAMES, MASS, Grasp, ObjectSpec
-from parl.errors import InputError, SchemaError, UnknownWordError
+from parl.envs.kitchen.objects import MASS, Grasp, ObjectSpec
+from parl.errors import InputError
 from parl.language.domains import kitchen_schema
 
 CLEARANCE = 0.001
@@ -201,27 +201,13 @@ class KitchenWorld:
 
     def resolve(self, action: AbstractAction) -> tuple[int, str]:
         """Object index and location of an action; raises on bad words or absent objects."""
-        if action.verb not in ("pick", "place"):
-            raise SchemaError(f"kitchen actions are pick and place, not {action.verb!r}")
-        if len(action.args) != 2:
-            raise SchemaError(f"{action} needs an object and a location")
-        known = set(SCHEMA.vocabulary)
-        unknown = sorted(w for a in action.args for w in a if w not in known)
-        if unknown:
-            raise UnknownWordError(unknown, SCHEMA.vocabulary[1:])
+        SCHEMA.validate_pattern(action, complete=True)
         obj, loc = action.args
-        locs = sorted(obj & set(LOCATIONS)) or sorted(loc - set(LOCATIONS))
-        if locs or len(loc) != 1:
-            raise SchemaError(f"{action}: the second argument must be exactly one location")
-        colours = [w for w in obj if w in COLOUR_NAMES]
-        kinds = [w for w in obj if w in CATEGORIES]
-        if len(colours) != 1 or len(kinds) != 1 or len(obj) != 2:
-            raise SchemaError(f"{action}: the object must be one colour and one type")
         i = self.find(obj)
         if i is None:
             present = ", ".join(s.name for s in self.specs) or "nothing"
-            raise InputError(f"{action}: there is no {' '.join(sorted(obj))} in this scene"
-                             f" (it holds {present})")  # fmt: skip
+            name = " ".join(action._display[0])
+            raise InputError(f"{action}: there is no {name} in this scene (it holds {present})")
         return i, next(iter(loc))
 
     def _place_rng(self, action: AbstractAction, step: int) -> np.random.Generator:
