@@ -104,6 +104,7 @@ def test_dataset_round_trip_parallel_resume_and_info(tmp_path):
         assert s.states.dtype == np.float32 and s.object_mask.shape == (len(s.states), 11)
         info = ds.info()
     assert info["domain"] == "kitchen" and info["state_shape"] == [11, 512, 6]
+    assert info["scenes"] == 4 and 0 < info["label_feasible_ratio"] < 0.05
     assert info["infeasible"] == sum(not x for t in expected for x in t.feasible)
     # resume: drop a shard, collect again, the same data comes back
     before = (out / "shard-00001.h5").read_bytes()

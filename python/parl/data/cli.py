@@ -40,6 +40,9 @@ def info(
     shards = f"{data['shards']}" + (f" of {expected}" if expected else "")
     typer.echo(f"{data['path']}: {data['domain']} {data['setting']}, {shards} shards")
     typer.echo(f"  states: {data['states']} x {data['state_shape']} {data['state_dtype']}")
+    if "scenes" in data:
+        typer.echo(f"  scenes: {data['scenes']}")
+        typer.echo(f"  feasible (state, action) labels: {data['label_feasible_ratio']:.4f}")
     for key in (
         "trajectories",
         "successful_trajectories",

@@ -358,7 +358,20 @@ class Dataset:
             "feasible": n_feasible,
             "infeasible": n_actions - n_feasible,
             "feasible_ratio": n_feasible / n_actions if n_actions else 0.0,
+            **(self._kitchen_info() if self.domain == "kitchen" else {}),
         }
+
+    def _kitchen_info(self) -> dict[str, Any]:
+        """Scenes, and the share of feasible (state, action) labels."""
+        scenes = np.unique(self.column("index")) if self._files else np.zeros(0)
+        true = total = 0
+        for f in self._files:
+            labels = f["labels"]
+            for a in range(0, labels.shape[0], 4096):
+                block = labels[a : a + 4096]
+                true += int(block.sum())
+                total += block.size
+        return {"scenes": int(len(scenes)), "label_feasible_ratio": true / total if total else 0.0}
 
 
 def _hist(values: np.ndarray) -> dict[int, int]:
