@@ -1,0 +1,241 @@
+"""The BabyAI grid model (the paper's appendix "Model Architecture for BabyAI").
+
+* :class:`GridEncoder` ``phi``: the 13x13x5 observation (integer indices, see
+  :mod:`parl.envs.babyai`) -> a latent map ``[13, 13, C]``. Each channel is embedded (one table per
+  channel, summed), then dilated residual 3x3 convolutions give every cell a receptive field over
+  the whole grid (reachability through rooms and doors is a global property), at full resolution
+  so that doors, keys and walls stay localised.
+* :class:`GridTransition` ``T``: K residual FiLM blocks, block ``i`` modulated by the embedding of
+  action word ``w_i`` (together with the whole action's embedding, which binds the words); the
+  residual form keeps ``T`` close to the identity, so rolled latents stay near ``phi``'s range
+  over chains longer than those seen in training.
+* :class:`GridFeasibility` ``f``: per-cell keys modulated FiLM-style by the action (per cell:
+  "is this the named object, and can it be acted on"), a max pool over cells and a two-layer
+  MLP. Per-cell (1x1) work keeps the per-pair cost low: the planner scores thousands of pairs
+  per plan, while ``T`` runs only on the beam's survivors.
+* Two latent channels are reachability maps (:class:`Flood`): where the agent can walk, and
+  which cells it can face, flooded from learned passability and start gates.
+
+Latents are channels-last ``[batch, 13, 13, C]`` (the paper's H x W x C); actions are int64
+``[batch, K]`` token ids of the model's schema (0 = ``<pad>``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import torch
+from torch import nn
+
+#: Sizes of the index tables for the five observation channels (type, colour, state, carried
+#: type, carried colour); indices outside are clamped.
+CHANNEL_SIZES = (16, 8, 4, 16, 8)
+
+
+@dataclass(frozen=True)
+class GridModelConfig:
+    """Architecture of the grid model (stored in checkpoints; a mismatch is an error)."""
+
+    vocab_size: int = 13  # number of action words, <pad> included
+    max_tokens: int = 4  # K: words per action, one FiLM layer each
+    channels: int = 32  # C: latent channels per cell
+    encoder_dilations: tuple[int, ...] = (1, 2, 4, 8, 1, 2, 4, 8)  # one residual block each
+    transition_dilations: tuple[int, ...] = (1, 2, 4, 8)  # one per FiLM block (len = K)
+    feasibility_channels: int = 16  # key width per feasibility head
+    feasibility_heads: int = 8  # match heads of the feasibility model
+    word_dim: int = 32  # word embedding size
+    mlp_hidden: int = 64  # hidden units of the feasibility MLP
+    flood_steps: int = 40  # propagation steps of the reachability channel (0 = none)
+    grid: tuple[int, int] = (13, 13)  # observation height and width
+    obs_channels: int = 5  # observation channels
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "encoder_dilations", tuple(self.encoder_dilations))
+        object.__setattr__(self, "transition_dilations", tuple(self.transition_dilations))
+        object.__setattr__(self, "grid", tuple(self.grid))
+        if len(self.transition_dilations) != self.max_tokens:
+            raise ValueError("transition_dilations needs one entry per action word (K)")
+
+    @property
+    def latent_shape(self) -> tuple[int, int, int]:
+        return (*self.grid, self.channels)
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class ResBlock(nn.Module):
+    """``x + conv1x1(relu(conv3x3_d(relu(x))))``, the 3x3 conv dilated by ``d``."""
+
+    def __init__(self, channels: int, dilation: int) -> None:
+        super().__init__()
+        self.a = nn.Conv2d(channels, channels, 3, padding=dilation, dilation=dilation)
+        self.b = nn.Conv2d(channels, channels, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.b(torch.relu(self.a(torch.relu(x))))
+
+
+def cross_max(x: torch.Tensor) -> torch.Tensor:
+    """Max over each cell and its four neighbours (``x`` is ``[B, 1, H, W]``)."""
+    rows = torch.nn.functional.max_pool2d(x, (3, 1), stride=1, padding=(1, 0))
+    cols = torch.nn.functional.max_pool2d(x, (1, 3), stride=1, padding=(0, 1))
+    return torch.maximum(rows, cols)
+
+
+class Flood(nn.Module):
+    """Reachability channels from features: a learned passability and start cell, flooded.
+
+    ``passable = sigmoid(w . h)``, ``reach_0 = sigmoid(v . h)``, then ``flood_steps`` times
+    ``reach = max(reach, cross_max(reach) * passable)``; returns ``[reach, cross_max(reach)]``
+    (the cells the agent can walk to, and the cells it can face). A value-iteration-like
+    propagation: a plain CNN needs a grid-sized receptive field and many examples to learn
+    reachability through rooms and doors, and it is what feasibility turns on.
+    """
+
+    def __init__(self, channels: int, steps: int) -> None:
+        super().__init__()
+        self.steps = steps
+        self.gates = nn.Conv2d(channels, 2, 1)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        gates = torch.sigmoid(self.gates(h))
+        passable, reach = gates[:, :1], gates[:, 1:]
+        for _ in range(self.steps):
+            reach = torch.maximum(reach, cross_max(reach) * passable)
+        return torch.cat([reach, cross_max(reach)], dim=1)
+
+
+def with_flood(
+    h: torch.Tensor, flood: Flood | None, gates_from: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Channels-first features -> channels-last latent, the last 2 channels the flood's
+    (its gates read ``gates_from``, by default ``h``)."""
+    if flood is not None:
+        h = torch.cat([h[:, :-2], flood(h if gates_from is None else gates_from)], dim=1)
+    return h.permute(0, 2, 3, 1)
+
+
+class GridEncoder(nn.Module):
+    """``phi``: observation float32 ``[B, 13, 13, 5]`` -> latent ``[B, 13, 13, C]``."""
+
+    def __init__(self, cfg: GridModelConfig) -> None:
+        super().__init__()
+        c = cfg.channels
+        self.tables = nn.ModuleList(nn.Embedding(n, c) for n in CHANNEL_SIZES[: cfg.obs_channels])
+        self.blocks = nn.Sequential(*(ResBlock(c, d) for d in cfg.encoder_dilations))
+        self.out = nn.Conv2d(c, c, 1)
+        self.flood = Flood(c, cfg.flood_steps) if cfg.flood_steps else None
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        idx = observation.long()
+        x = sum(
+            table(idx[..., i].clamp(0, table.num_embeddings - 1))
+            for i, table in enumerate(self.tables)
+        )
+        x = x.permute(0, 3, 1, 2)
+        return with_flood(x + self.out(torch.relu(self.blocks(x))), self.flood, gates_from=x)
+
+
+class ActionWords(nn.Module):
+    """Token ids ``[B, K]`` -> per-word conditioning ``[B, K, 2 * word_dim]`` (word, whole)."""
+
+    def __init__(self, cfg: GridModelConfig) -> None:
+        super().__init__()
+        self.table = nn.Embedding(cfg.vocab_size, cfg.word_dim, padding_idx=0)
+        self.position = nn.Parameter(torch.zeros(cfg.max_tokens, cfg.word_dim))
+
+    def forward(self, action: torch.Tensor) -> torch.Tensor:
+        words = self.table(action) + self.position
+        whole = words.sum(dim=1, keepdim=True).expand_as(words)
+        return torch.cat([words, whole], dim=-1)
+
+
+class GridTransition(nn.Module):
+    """``T``: latent ``[B, H, W, C]``, action ``[B, K]`` -> next latent, K residual FiLM blocks.
+
+    Block ``i``: ``x + conv1x1(relu(FiLM_i(conv3x3_d(relu(x)))))``; the two reachability
+    channels are then flooded afresh from the new features (an opened door lets the flood through).
+    """
+
+    def __init__(self, cfg: GridModelConfig) -> None:
+        super().__init__()
+        c = cfg.channels
+        self.words = ActionWords(cfg)
+        self.a = nn.ModuleList(
+            nn.Conv2d(c, c, 3, padding=d, dilation=d) for d in cfg.transition_dilations
+        )
+        self.film = nn.ModuleList(nn.Linear(2 * cfg.word_dim, 2 * c) for _ in self.a)
+        self.b = nn.ModuleList(nn.Conv2d(c, c, 1) for _ in self.a)
+        self.flood = Flood(c, cfg.flood_steps) if cfg.flood_steps else None
+
+    def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        words = self.words(action)
+        x = latent.permute(0, 3, 1, 2)
+        for i, (a, film, b) in enumerate(zip(self.a, self.film, self.b, strict=True)):
+            gamma, beta = film(words[:, i])[:, :, None, None].chunk(2, dim=1)
+            x = x + b(torch.relu(a(torch.relu(x)) * (1 + gamma) + beta))
+        return with_flood(x, self.flood)
+
+
+class GridFeasibility(nn.Module):
+    """``f``: latent ``[B, H, W, C]``, action -> feasibility probability ``[B]``.
+
+    Per cell, ``heads`` keys ``k_h = W_h z_cell`` (a 1x1 convolution, action-independent) are
+    modulated feature-wise by the action, FiLM-style (``gamma_h(a) * k_h + beta_h(a)``, summed
+    over features: a per-head match score of the cell for the action); the scores are max-pooled
+    over cells ("some cell is the named object, and can be acted on") and a two-layer MLP of the
+    pooled scores and the action embedding gives the logit. ``gamma, beta`` come from an MLP of
+    the K word embeddings. (A stack of K FiLM'd ReLU layers, as the paper describes, settled on
+    the base rate here: every cell died under the ReLUs before the action mattered.)
+    """
+
+    def __init__(self, cfg: GridModelConfig) -> None:
+        super().__init__()
+        self.heads, self.width = cfg.feasibility_heads, cfg.feasibility_channels
+        hf = self.heads * self.width
+        self.words = nn.Embedding(cfg.vocab_size, cfg.word_dim, padding_idx=0)
+        e = cfg.max_tokens * cfg.word_dim
+        self.keys = nn.Linear(cfg.channels, hf)
+        self.query = nn.Sequential(
+            nn.Linear(e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, hf + self.heads)
+        )
+        self.mlp = nn.Sequential(
+            nn.Linear(self.heads + e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, 1)
+        )
+
+    def project(self, latent: torch.Tensor) -> torch.Tensor:
+        """The action-independent part: latent -> keys ``[B, H * W, heads * width]``."""
+        return self.keys(latent.flatten(1, 2))
+
+    def head(self, keys: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Logits ``[B]`` from :meth:`project`'s keys (repeated per action in training)."""
+        e = self.words(action).flatten(1)
+        q = self.query(e)
+        hf = self.heads * self.width
+        gamma = q[:, :hf].reshape(-1, 1, self.heads, self.width)
+        beta = q[:, hf:].reshape(-1, 1, self.heads)
+        k = keys.reshape(keys.shape[0], keys.shape[1], self.heads, self.width)
+        scores = (k * gamma).sum(-1) + beta  # [B, cells, heads]
+        return self.mlp(torch.cat([scores.amax(dim=1), e], dim=1)).squeeze(1)
+
+    def logits(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.head(self.project(latent), action)
+
+    def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.logits(latent, action))
+
+
+class GridModel(nn.Module):
+    """The three parts together; ``encoder``, ``transition`` and ``feasibility`` export apart."""
+
+    def __init__(self, cfg: GridModelConfig | None = None) -> None:
+        super().__init__()
+        self.cfg = cfg or GridModelConfig()
+        self.encoder = GridEncoder(self.cfg)
+        self.transition = GridTransition(self.cfg)
+        self.feasibility = GridFeasibility(self.cfg)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        return self.encoder(observation)

@@ -1,0 +1,1 @@
+"""Training the learned abstractions: config, data, loop, export and CLI commands."""

@@ -1,0 +1,93 @@
+"""Checkpoints of the grid model: what they hold, and reading them back with clear errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from parl.actions import ActionSchema
+from parl.errors import BundleError
+from parl.models.grid import GridModel, GridModelConfig
+
+FORMAT = "parl-checkpoint/1"
+ARCHITECTURE = "grid"
+
+
+class CheckpointError(BundleError):
+    """A training checkpoint that is missing, foreign, or from another architecture."""
+
+
+def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    """Write ``state`` atomically (temporary file, then rename)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save({"format": FORMAT, "architecture": ARCHITECTURE, **state}, tmp)
+    tmp.replace(path)
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read a checkpoint written by ``parl train``; raises :class:`CheckpointError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint at {path}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - torch raises many kinds for foreign files
+        raise CheckpointError(f"{path} is not a readable torch checkpoint: {exc}") from exc
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise CheckpointError(
+            f"{path} is not a parl checkpoint: expected {FORMAT!r}, found {found!r}"
+        )
+    if ckpt.get("architecture") != ARCHITECTURE:
+        raise CheckpointError(
+            f"{path} holds a {ckpt.get('architecture')!r} model; expected architecture"
+            f" {ARCHITECTURE!r} (the BabyAI grid model)"
+        )
+    return ckpt
+
+
+def model_from_checkpoint(
+    ckpt: dict[str, Any], where: str = "checkpoint"
+) -> tuple[GridModel, ActionSchema]:
+    """The model and its schema; a state dict that does not fit the config is an error."""
+    try:
+        cfg = GridModelConfig(**ckpt["model_config"])
+        schema = ActionSchema.from_json(ckpt["schema"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{where}: bad model config or schema: {exc}") from exc
+    model = GridModel(cfg)
+    check_state_dict(model, ckpt.get("model", {}), where)
+    model.load_state_dict(ckpt["model"])
+    if cfg.vocab_size != len(schema.vocabulary):
+        raise CheckpointError(
+            f"{where}: model has {cfg.vocab_size} words, its schema {len(schema.vocabulary)}"
+        )
+    return model, schema
+
+
+def check_state_dict(model: torch.nn.Module, state: dict[str, Any], where: str) -> None:
+    """Raise :class:`CheckpointError` naming expected vs found tensors when they differ."""
+    expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    found = {k: tuple(getattr(v, "shape", ())) for k, v in state.items()}
+    if expected == found:
+        return
+    missing = [k for k in expected if k not in found]
+    extra = [k for k in found if k not in expected]
+    shapes = [
+        f"{k}: expected {list(expected[k])}, found {list(found[k])}"
+        for k in expected
+        if k in found and expected[k] != found[k]
+    ]
+    parts = []
+    if missing:
+        parts.append(f"missing {len(missing)} tensors (e.g. {', '.join(missing[:3])})")
+    if extra:
+        parts.append(f"unexpected {len(extra)} tensors (e.g. {', '.join(extra[:3])})")
+    if shapes:
+        parts.append("shape mismatch: " + "; ".join(shapes[:3]))
+    raise CheckpointError(
+        f"{where} is from another architecture than {model.__class__.__name__}"
+        f" {getattr(model, 'cfg', '')}: " + "; ".join(parts)
+    )

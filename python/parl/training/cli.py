@@ -1,0 +1,62 @@
+"""Typer commands ``parl train CONFIG`` and ``parl export CHECKPOINT DIR`` (registered by
+:mod:`parl.cli`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from parl.errors import ParlError
+
+
+def _fail(exc: ParlError) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(2)
+
+
+def train_command(
+    config: Annotated[Path, typer.Argument(help="training config (TOML), e.g. training/tiny.toml")],
+    resume: Annotated[
+        bool, typer.Option(help="continue from <run dir>/last.pt if present")
+    ] = False,
+    epochs: Annotated[int | None, typer.Option(help="override the config's epochs")] = None,
+    out_dir: Annotated[Path | None, typer.Option(help="override the run directory")] = None,
+    dataset: Annotated[Path | None, typer.Option(help="override the dataset directory")] = None,
+) -> None:
+    """Train the BabyAI grid model; checkpoints every epoch to <run dir>/last.pt (and best.pt).
+
+    For several processes: torchrun --nproc_per_node 2 -m parl.training.train CONFIG
+    """
+    from parl.training.config import TrainConfig
+    from parl.training.train import train
+
+    try:
+        cfg = TrainConfig.load(config)
+        if epochs is not None:
+            cfg.epochs = epochs
+        if out_dir is not None:
+            cfg.out_dir = str(out_dir)
+        if dataset is not None:
+            cfg.dataset = str(dataset)
+        last = train(cfg, resume=resume)
+    except ParlError as exc:
+        _fail(exc)
+        return
+    typer.echo(f"trained {cfg.name}: {last}")
+
+
+def export_command(
+    checkpoint: Annotated[Path, typer.Argument(help="checkpoint written by parl train")],
+    directory: Annotated[Path, typer.Argument(help="bundle directory to write")],
+) -> None:
+    """Export a checkpoint to a bundle (encoder, feasibility, transition ONNX + manifest)."""
+    from parl.training.export import export_checkpoint
+
+    try:
+        out = export_checkpoint(checkpoint, directory)
+    except ParlError as exc:
+        _fail(exc)
+        return
+    typer.echo(f"wrote bundle {out}")

@@ -1,0 +1,394 @@
+"""Train the BabyAI grid model: ``parl train CONFIG`` or ``torchrun --nproc_per_node N -m
+parl.training.train CONFIG`` (DDP over gloo; every process sees a different share of each epoch).
+
+Read top to bottom: setup -> data -> model -> optimiser and schedule -> (resume) -> epochs of
+(random suffixes, rolled transition, loss, clipped Adam step) -> validation -> checkpoint.
+
+Loss of one batch of trajectory suffixes ``s_k .. s_{k+m}``, actions ``a_k .. a_{k+m-1}``::
+
+    z_0 = phi(s_k);  z_{i+1} = T(z_i, a_{k+i})
+    latent      = mean over feasible steps  of mean((z_{i+1} - phi(s_{k+i+1}))^2)
+    feasibility = mean over steps           of focal(f(z_i, a_{k+i}), feasible_{k+i})
+    dense       = mean over reached states x D drawn actions a of focal(f(z_i, a), label(s_i, a))
+    reach       = mean over reached states  of BCE(flood channels of z_i, reachability(s_{k+i}))
+    loss = latent_weight * latent + feasibility + dense_weight * dense + reach_weight * reach
+
+The L2 target ``phi(s')`` is detached by default (``target_grad = false``): with gradient on both
+sides the cheapest way to lower the L2 term is to shrink every latent towards one point.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+from torch import nn
+from tqdm import tqdm
+
+from parl.errors import InputError
+from parl.models.grid import GridModel, GridModelConfig
+from parl.training.checkpoint import (
+    CheckpointError,
+    check_state_dict,
+    load_checkpoint,
+    save_checkpoint,
+)
+from parl.training.config import TrainConfig
+from parl.training.data import (
+    Batch,
+    Trajectories,
+    check_vocabulary,
+    dataset_hash,
+    load_trajectories,
+    make_batch,
+    split,
+)
+
+
+def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float) -> torch.Tensor:
+    """Element-wise focal loss (binary cross-entropy when ``gamma == 0``)."""
+    bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+    if gamma == 0:
+        return bce
+    p = torch.sigmoid(logits)
+    pt = p * target + (1 - p) * (1 - target)
+    return (1 - pt).pow(gamma) * bce
+
+
+class Rollout(nn.Module):
+    """The model rolled along a batch of suffixes; returns the loss terms and the logits."""
+
+    def __init__(
+        self, model: GridModel, gamma: float, target_grad: bool = False, reach: bool = False
+    ) -> None:
+        super().__init__()
+        self.model, self.gamma, self.target_grad, self.reach = model, gamma, target_grad, reach
+
+    def forward(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        enc, trans, feas = self.model.encoder, self.model.transition, self.model.feasibility
+        B, T1 = b["state_mask"].shape
+        D, K = b["dense_actions"].shape[2], b["actions"].shape[2]
+        # phi of every reached state (the targets), computed once, padding skipped
+        flat = b["state_mask"].reshape(-1)
+        obs = b["states"].reshape(B * T1, *b["states"].shape[2:])[flat].float()
+        codes = enc(obs)
+        targets = codes.new_zeros(B * T1, *codes.shape[1:])
+        targets[flat] = codes
+        targets = targets.view(B, T1, *codes.shape[1:])
+        z = targets[:, 0]
+        latent_err, step_logits, dense_logits, rolled = [], [], [], []
+        for i in range(T1):
+            rolled.append(z)
+            projected = feas.project(z)
+            if D:
+                pi = projected.repeat_interleave(D, dim=0)
+                logits = feas.head(pi, b["dense_actions"][:, i].reshape(B * D, K))
+                dense_logits.append(logits.view(B, D))
+            if i == T1 - 1:
+                break
+            step_logits.append(feas.head(projected, b["actions"][:, i]))
+            z = trans(z, b["actions"][:, i])
+            target = targets[:, i + 1] if self.target_grad else targets[:, i + 1].detach()
+            latent_err.append((z - target).pow(2).flatten(1).mean(1))
+        out: dict[str, torch.Tensor] = {}
+        lat_mask = b["state_mask"][:, 1:].float()
+        out["latent_sum"] = (torch.stack(latent_err, 1) * lat_mask).sum()
+        out["latent_count"] = lat_mask.sum()
+        step_mask = b["step_mask"].float()
+        out["step_logits"] = torch.stack(step_logits, 1)
+        out["feas_sum"] = (
+            focal_loss(out["step_logits"], b["feasible"].float(), self.gamma) * step_mask
+        ).sum()
+        out["feas_count"] = step_mask.sum()
+        if self.reach:
+            pred = torch.stack(rolled, 1)[..., -2:].clamp(1e-6, 1 - 1e-6)
+            bce = F.binary_cross_entropy(pred, b["reach"].float(), reduction="none")
+            rmask = b["state_mask"].float()[:, :, None, None, None]
+            out["reach_sum"] = (bce * rmask).sum() / bce[0, 0].numel()
+            out["reach_count"] = b["state_mask"].float().sum()
+        if D:
+            out["dense_logits"] = torch.stack(dense_logits, 1)  # [B, T1, D]
+            dmask = b["state_mask"].float()[:, :, None].expand(B, T1, D)
+            loss = focal_loss(out["dense_logits"], b["dense_labels"].float(), self.gamma)
+            out["dense_sum"] = (loss * dmask).sum()
+            out["dense_count"] = dmask.sum()
+        return out
+
+
+def to_tensors(batch: Batch) -> dict[str, torch.Tensor]:
+    return {k: torch.as_tensor(np.ascontiguousarray(v)) for k, v in vars(batch).items()}
+
+
+def combine(out: dict[str, torch.Tensor], cfg: TrainConfig) -> torch.Tensor:
+    """The training loss of one batch (each term a mean over its valid entries)."""
+    loss = cfg.latent_weight * out["latent_sum"] / out["latent_count"].clamp(min=1)
+    loss = loss + out["feas_sum"] / out["feas_count"].clamp(min=1)
+    if "dense_sum" in out:
+        loss = loss + cfg.dense_weight * out["dense_sum"] / out["dense_count"].clamp(min=1)
+    if "reach_sum" in out:
+        loss = loss + cfg.reach_weight * out["reach_sum"] / out["reach_count"].clamp(min=1)
+    return loss
+
+
+def lr_factor(step: int, warmup: int, total: int, min_ratio: float) -> float:
+    """Linear warm-up over ``warmup`` steps, then cosine decay to ``min_ratio`` at ``total``."""
+    if step < warmup:
+        return (step + 1) / warmup
+    progress = min(1.0, (step - warmup) / max(1, total - warmup))
+    return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
+
+
+def f1(tp: float, fp: float, fn: float) -> float:
+    return 2 * tp / max(1.0, 2 * tp + fp + fn)
+
+
+@torch.no_grad()
+def evaluate(
+    rollout: Rollout, data: Trajectories, rows: np.ndarray, cfg: TrainConfig, rank: int, world: int
+) -> dict[str, float]:
+    """Validation loss and feasibility F1 over whole held-out trajectories (rolled from s_0).
+
+    ``f1`` scores the dataset's labelled actions, ``f1_dense`` every schema action in every
+    state the rolled latent reaches (what the planner asks). Sums are all-reduced over ranks.
+    """
+    rollout.eval()
+    mine = rows[rank::world]
+    # latent sum/count, feasibility sum/count, dense sum/count, tp fp fn, dense tp fp fn, correct,
+    # reach sum
+    sums = torch.zeros(14, dtype=torch.float64)
+    horizon = int(data.n.max())
+    for lo in range(0, len(mine), 64):
+        batch = make_batch(data, mine[lo : lo + 64], None, horizon, 0, every_action=True)
+        b = to_tensors(batch)
+        out = rollout(b)
+        pred, y, m = out["step_logits"] > 0, b["feasible"], b["step_mask"]
+        dpred, dy = out["dense_logits"] > 0, b["dense_labels"]
+        dm = b["state_mask"][:, :, None].expand_as(dpred)
+        terms = [out[k] for k in ("latent_sum", "latent_count", "feas_sum", "feas_count")]
+        terms += [out["dense_sum"], out["dense_count"]]
+        terms += [(pred & y & m).sum(), (pred & ~y & m).sum(), (~pred & y & m).sum()]
+        terms += [(dpred & dy & dm).sum(), (dpred & ~dy & dm).sum(), (~dpred & dy & dm).sum()]
+        terms += [((dpred == dy) & dm).sum(), out.get("reach_sum", torch.zeros(()))]
+        sums += torch.tensor([float(t) for t in terms], dtype=torch.float64)
+    if world > 1:
+        dist.all_reduce(sums)
+    s = sums.tolist()
+    rollout.train()
+    latent = s[0] / max(1, s[1])
+    feas = s[2] / max(1, s[3])
+    dense = s[4] / max(1, s[5])
+    reach = s[13] / max(1, s[5] / len(data.schema.actions))
+    return {
+        "val_loss": cfg.latent_weight * latent
+        + feas
+        + cfg.dense_weight * dense
+        + cfg.reach_weight * reach,
+        "val_latent": latent,
+        "val_feasibility": feas,
+        "val_dense": dense,
+        "f1": f1(s[6], s[7], s[8]),
+        "f1_dense": f1(s[9], s[10], s[11]),
+        "accuracy_dense": s[12] / max(1, s[5]),
+        "val_reach": reach,
+    }
+
+
+def model_config(cfg: TrainConfig, vocab_size: int, max_tokens: int) -> GridModelConfig:
+    return GridModelConfig(
+        vocab_size=vocab_size,
+        max_tokens=max_tokens,
+        channels=cfg.channels,
+        encoder_dilations=tuple(cfg.encoder_dilations),
+        transition_dilations=tuple(cfg.transition_dilations),
+        feasibility_channels=cfg.feasibility_channels,
+        feasibility_heads=cfg.feasibility_heads,
+        word_dim=cfg.word_dim,
+        mlp_hidden=cfg.mlp_hidden,
+        flood_steps=cfg.flood_steps,
+    )
+
+
+def train(cfg: TrainConfig, resume: bool = False, stop_after: int | None = None) -> Path:
+    """Train ``cfg``; returns the path of the last checkpoint (``<run_dir>/last.pt``).
+
+    ``resume`` continues from that checkpoint; ``stop_after`` ends this run after so many epochs
+    (the schedule still spans ``cfg.epochs``, so a resumed run continues it identically).
+    """
+    return train_model(cfg, resume, stop_after)[1]
+
+
+def train_model(
+    cfg: TrainConfig, resume: bool = False, stop_after: int | None = None
+) -> tuple[GridModel, Path]:
+    """:func:`train`, also returning this process's trained model."""
+    # --- setup: processes, threads, seeds
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("gloo")
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    torch.use_deterministic_algorithms(True)
+    if not cfg.dataset:
+        raise InputError("the training config names no dataset")
+    run_dir = cfg.run_dir
+    run_dir.mkdir(parents=True, exist_ok=True)
+    last = run_dir / "last.pt"
+
+    # --- data: re-tokenised to the discovered schema, every action labelled in every state
+    t0 = time.perf_counter()
+    data = load_trajectories(cfg.dataset, limit=cfg.max_trajectories)
+    check_vocabulary(data.schema, cfg.vocabulary, cfg.dataset)
+    train_rows, val_rows = split(len(data), cfg.val_fraction, cfg.seed)
+    data_info: dict[str, Any] = {
+        "path": str(cfg.dataset),
+        "hash": dataset_hash(cfg.dataset),
+        "trajectories": len(data),
+        "train_trajectories": len(train_rows),
+        "val_trajectories": len(val_rows),
+        "abstract_actions": int(len(data.actions)),
+        "infeasible_actions": int((~data.feasible).sum()),
+    }
+    try:
+        from parl.data.dataset import Dataset
+
+        with Dataset(cfg.dataset) as ds:
+            data_info["collection"] = ds.config
+    except Exception:  # noqa: BLE001 - a shard file has no meta; the hash still identifies it
+        pass
+
+    # --- model, optimiser, schedule
+    mcfg = model_config(cfg, len(data.schema.vocabulary), data.schema.max_tokens)
+    model = GridModel(mcfg)
+    if cfg.reach_weight and not cfg.flood_steps:
+        raise InputError("reach_weight needs the flood channels (flood_steps > 0)")
+    rollout = Rollout(model, cfg.focal_gamma, cfg.target_grad, cfg.reach_weight > 0)
+    net: nn.Module = nn.parallel.DistributedDataParallel(rollout) if world > 1 else rollout
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    B = cfg.batch_size
+    steps_per_epoch = max(1, len(train_rows) // (B * world))
+    total = cfg.epochs * steps_per_epoch
+    warmup = max(1, int(cfg.warmup_epochs * steps_per_epoch))
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: lr_factor(s, warmup, total, cfg.min_lr_ratio)
+    )
+
+    # --- resume from the last checkpoint of this run
+    start_epoch, history, best, elapsed = 0, [], -1.0, 0.0
+    if resume and last.exists():
+        ckpt = load_checkpoint(last)
+        if ckpt["model_config"] != mcfg.to_json():
+            raise CheckpointError(
+                f"{last} is from another architecture: expected {mcfg.to_json()},"
+                f" found {ckpt['model_config']}"
+            )
+        check_vocabulary(data.schema, ckpt["schema"]["vocabulary"], cfg.dataset)
+        check_state_dict(model, ckpt["model"], str(last))
+        model.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        sched.load_state_dict(ckpt["scheduler"])
+        start_epoch, history = int(ckpt["epoch"]), list(ckpt["history"])
+        best = max([h["f1_dense"] for h in history], default=-1.0)
+        elapsed = float(ckpt.get("train_seconds", 0.0))
+    if rank == 0:
+        print(
+            f"{cfg.name}: {len(train_rows)} train / {len(val_rows)} val trajectories"
+            f" (loaded in {time.perf_counter() - t0:.1f} s), {world} process(es),"
+            f" {sum(p.numel() for p in model.parameters())} parameters,"
+            f" epochs {start_epoch}..{cfg.epochs}",
+            file=sys.stderr,
+        )
+
+    # --- epochs
+    end = cfg.epochs if stop_after is None else min(cfg.epochs, start_epoch + stop_after)
+    for epoch in range(start_epoch, end):
+        t_epoch = time.perf_counter()
+        order = np.random.default_rng([cfg.seed, epoch]).permutation(train_rows)
+        mine = order[rank::world][: steps_per_epoch * B]
+        rng = np.random.default_rng([cfg.seed, epoch, rank, 1])
+        bar = tqdm(
+            range(steps_per_epoch),
+            desc=f"epoch {epoch + 1}/{cfg.epochs}",
+            disable=not cfg.progress or rank != 0,
+            leave=False,
+        )
+        for step in bar:
+            batch = make_batch(
+                data, mine[step * B : (step + 1) * B], rng, cfg.max_suffix, cfg.dense_actions
+            )
+            out = net(to_tensors(batch))
+            loss = combine(out, cfg)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            sched.step()
+            if step % 10 == 0:
+                bar.set_postfix(loss=f"{loss.item():.4f}", lr=f"{sched.get_last_lr()[0]:.2e}")
+        elapsed += time.perf_counter() - t_epoch
+        val = evaluate(rollout, data, val_rows, cfg, rank, world)
+        record = {"epoch": epoch + 1, "train_loss": float(loss.item()), "seconds": elapsed, **val}
+        history.append(record)
+        if rank == 0:
+            print(
+                f"epoch {epoch + 1}: train {record['train_loss']:.4f} val {val['val_loss']:.4f}"
+                f" latent {val['val_latent']:.4f} reach {val['val_reach']:.4f} f1 {val['f1']:.4f}"
+                f" f1_dense {val['f1_dense']:.4f}"
+                f" ({elapsed:.0f} s)",
+                file=sys.stderr,
+            )
+            state = {
+                "model_config": mcfg.to_json(),
+                "schema": data.schema.to_json(),
+                "config": cfg.to_json(),
+                "data": data_info,
+                "epoch": epoch + 1,
+                "model": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "scheduler": sched.state_dict(),
+                "history": history,
+                "train_seconds": elapsed,
+                "world_size": world,
+            }
+            save_checkpoint(last, state)
+            if val["f1_dense"] > best:
+                best = val["f1_dense"]
+                save_checkpoint(run_dir / "best.pt", state)
+        if world > 1:
+            dist.barrier()
+    return model, last
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m parl.training.train CONFIG [--resume] [--dataset=D] [--out-dir=O]
+    [--epochs=N] [--dump-params]`` (what torchrun runs); ``--dump-params`` writes each rank's
+    final parameters to ``<run dir>/params-rank<r>.pt``."""
+    args = sys.argv[1:] if argv is None else argv
+    options = dict(a[2:].partition("=")[::2] for a in args if a.startswith("--"))
+    paths = [a for a in args if not a.startswith("--")]
+    if len(paths) != 1:
+        raise SystemExit(main.__doc__)
+    cfg = TrainConfig.load(paths[0])
+    if options.get("dataset"):
+        cfg.dataset = options["dataset"]
+    if options.get("out-dir"):
+        cfg.out_dir = options["out-dir"]
+    if options.get("epochs"):
+        cfg.epochs = int(options["epochs"])
+    model, last = train_model(cfg, resume="resume" in options)
+    if "dump-params" in options:
+        torch.save(model.state_dict(), last.parent / f"params-rank{os.environ.get('RANK', '0')}.pt")
+    if dist.is_initialized():
+        dist.destroy_process_group()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,149 @@
+"""The BabyAI grid model: shapes, feasibility labels vs the env, ONNX export parity, planning."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import parl
+from parl.bundle import load_bundle
+from parl.envs.babyai import SCHEMA, execute, make, shortest_plan
+from parl.language import discover_schema
+from parl.models.export import export_bundle
+from parl.models.grid import GridModel, GridModelConfig
+from parl.planning.onnx_model import OnnxModel
+from parl.training.labels import action_codes, feasibility_labels
+
+CFG = GridModelConfig(
+    channels=8,
+    feasibility_channels=8,
+    feasibility_heads=2,
+    encoder_dilations=(1, 2),
+    transition_dilations=(1, 2, 1, 1),
+    word_dim=8,
+    mlp_hidden=8,
+)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+def observations(setting: str = "key-door", n: int = 4) -> np.ndarray:
+    env = make(setting)
+    return np.stack([env.reset(seed=s)[0] for s in range(n)]).astype(np.float32)
+
+
+def test_shapes_and_ranges():
+    torch.manual_seed(0)
+    model = GridModel(CFG).eval()
+    obs = torch.as_tensor(observations(n=3))
+    actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:3]))
+    with torch.no_grad():
+        z = model.encoder(obs)
+        p = model.feasibility(z, actions)
+        nxt = model.transition(z, actions)
+    assert z.shape == (3, *CFG.latent_shape) == (3, 13, 13, 8)
+    assert nxt.shape == z.shape
+    assert p.shape == (3,) and bool(((p >= 0) & (p <= 1)).all())
+
+
+def test_encoder_is_local_and_sees_the_whole_grid():
+    """A change in one cell changes the latent there most, and reaches far cells too."""
+    torch.manual_seed(0)
+    model = GridModel(GridModelConfig(channels=8, encoder_dilations=(1, 2, 4, 8), flood_steps=0))
+    model.eval()
+    obs = torch.as_tensor(observations(n=1))
+    other = obs.clone()
+    other[0, 6, 6, 1] = (other[0, 6, 6, 1] + 1) % 6
+    with torch.no_grad():
+        diff = (model.encoder(obs) - model.encoder(other)).abs().sum(-1)[0]
+    assert diff[6, 6] == diff.max()
+    assert diff[1, 11] > 0
+
+
+def test_flood_channels_follow_walls_and_doors():
+    """With ideal gates (passable cells, the agent's cell) the flood is exactly reachability."""
+    from parl.models.grid import Flood
+    from parl.training.labels import reachability
+
+    obs = observations("two-corridors", 3)
+    kind, state = obs[..., 0], obs[..., 2]
+    passable = (kind == 1) | ((kind == 4) & (state != 2)) | (kind == 10)
+    h = torch.as_tensor(np.stack([passable, kind == 10], axis=1), dtype=torch.float32)
+    flood = Flood(2, 40)
+    with torch.no_grad():  # saturated gates: sigmoid(100 h - 50) is 0 or 1
+        flood.gates.weight.copy_(100 * torch.eye(2)[:, :, None, None])
+        flood.gates.bias.fill_(-50.0)
+        out = flood(h).numpy() > 0.5
+    for i in range(len(obs)):
+        reached, near = reachability(obs[i])
+        assert np.array_equal(out[i, 0], reached)
+        assert np.array_equal(out[i, 1], near)
+
+
+def test_labels_agree_with_executing_every_action():
+    codes = action_codes(SCHEMA)
+    checked = 0
+    for setting in ("key-door", "all-objects", "two-corridors"):
+        env = make(setting)
+        for seed in range(3):
+            env.reset(seed=seed)
+            plan = shortest_plan(env.unwrapped)
+            for step in range(len(plan) + 1):
+                labels = feasibility_labels(env.unwrapped.last_obs, codes)
+                for i, action in enumerate(SCHEMA.actions):
+                    assert execute(copy.deepcopy(env), action).success == labels[i], (
+                        setting,
+                        seed,
+                        step,
+                        action,
+                    )
+                    checked += 1
+                if step < len(plan):
+                    execute(env, plan[step])
+    assert checked > 500
+
+
+def test_export_matches_torch_at_any_batch_and_plans(tmp_path):
+    torch.manual_seed(0)
+    model = GridModel(CFG).eval()
+    with torch.no_grad():  # perturb so that no layer is near-identity
+        for p in model.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    schema = discover_schema([[a] for a in SCHEMA.actions])
+    obs = observations(n=4)
+    out = export_bundle(
+        tmp_path / "b",
+        encoder=model.encoder,
+        feasibility=model.feasibility,
+        transition=model.transition,
+        schema=schema,
+        observation_shape=obs.shape[1:],
+        example_observations=obs,
+        domain="babyai",
+    )
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4
+    onnx = OnnxModel(load_bundle(out))
+    table = np.asarray(schema.token_table, np.int64)
+    for batch in (1, 5):
+        o = observations("all-objects", batch)
+        a = table[np.arange(batch) * 5 % len(table)]
+        with torch.no_grad():
+            z = model.encoder(torch.as_tensor(o))
+            f = model.feasibility(z, torch.as_tensor(a)).numpy()
+            t = model.transition(z, torch.as_tensor(a)).numpy()
+        lat = onnx.encode(o, None)
+        assert np.abs(lat - z.numpy()).max() < 1e-4
+        assert np.abs(onnx.feasibility(lat, a, None) - f).max() < 1e-4
+        assert np.abs(onnx.transition(lat, a, None) - t).max() < 1e-4
+    env = make("key-door")
+    obs0, _ = env.reset(seed=5)
+    plan = parl.load(out).plan(obs0, env.unwrapped.mission)
+    assert plan.stats is not None

@@ -1,0 +1,195 @@
+"""Training the grid model on tiny datasets collected in the test: loss falls, fitting, resume,
+export, CLI, bad input. DDP with 2 processes is in ``test_training_ddp.py``."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+import parl
+from parl.data.collect import CollectConfig, collect
+from parl.errors import DatasetError, InputError
+from parl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from parl.training.config import TrainConfig
+from parl.training.data import load_trajectories, make_batch
+from parl.training.export import export_checkpoint
+from parl.training.train import lr_factor, train
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("data") / "tiny"
+    collect(
+        out,
+        CollectConfig("key-door", 120, seed=0, failure_prob=0.3, shard_size=60),
+        workers=1,
+        progress=False,
+    )
+    return out
+
+
+def tiny_config(dataset: Path, out: Path, **changes) -> TrainConfig:
+    cfg = TrainConfig.load(ROOT / "training" / "tiny.toml")
+    return replace(cfg, dataset=str(dataset), out_dir=str(out), **changes)
+
+
+def test_configs_load():
+    for path in sorted((ROOT / "training").glob("*.toml")):
+        cfg = TrainConfig.load(path)
+        assert cfg.dataset and cfg.name, path
+    with pytest.raises(InputError, match="unknown training config keys: chanels"):
+        TrainConfig.from_dict({"chanels": 3})
+
+
+def test_schedule_warms_up_then_decays():
+    f = [lr_factor(s, 10, 100, 0.0) for s in range(100)]
+    assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0)
+    assert all(a >= b for a, b in zip(f[10:], f[11:], strict=False)) and f[-1] < 0.01
+
+
+def test_data_is_retokenised_padded_and_labelled(tiny_dataset):
+    data = load_trajectories(tiny_dataset)
+    from parl.data.dataset import Dataset
+
+    with Dataset(tiny_dataset) as ds:
+        sample = next(ds.samples())
+        first = [ds.schema.decode(r) for r in sample.actions]
+    assert [data.schema.decode(r) for r in data.actions[: len(first)]] == first
+    assert data.schema.vocabulary != ds.schema.vocabulary  # discovery orders words differently
+    # the executed actions' labels agree with the dense labels of the state before them
+    before = np.concatenate([data.s0[i] + np.arange(data.n[i]) for i in range(len(data))])
+    assert (data.labels[before, data.action_index] == data.feasible).all()
+    assert (~data.feasible).sum() > 10  # failure trajectories give negatives
+    batch = make_batch(data, np.arange(8), np.random.default_rng(0), 6, 4)
+    assert batch.states.shape[:2] == (8, batch.actions.shape[1] + 1)
+    assert (batch.actions[~batch.step_mask] == 0).all()
+    assert (batch.state_mask[:, 0]).all()
+    assert not (batch.state_mask[:, 1:] & ~batch.step_mask).any()
+
+
+def test_loss_falls(tiny_dataset, tmp_path):
+    cfg = tiny_config(tiny_dataset, tmp_path / "fit", epochs=6, val_fraction=0.1, lr=1e-2)
+    ckpt = load_checkpoint(train(cfg))
+    h = ckpt["history"]
+    assert len(h) == 6 and ckpt["epoch"] == 6
+    assert h[-1]["val_loss"] < 0.7 * h[0]["val_loss"]
+    assert h[-1]["val_latent"] < h[0]["val_latent"]
+    assert h[-1]["val_reach"] < h[0]["val_reach"]
+    assert (tmp_path / "fit" / "best.pt").exists()
+    assert ckpt["schema"]["vocabulary"][0] == "<pad>"
+
+
+def test_resume_continues_identically(tiny_dataset, tmp_path):
+    straight = load_checkpoint(train(tiny_config(tiny_dataset, tmp_path / "a")))
+    cfg = tiny_config(tiny_dataset, tmp_path / "b")
+    first = load_checkpoint(train(cfg, stop_after=1))
+    assert first["epoch"] == 1
+    resumed = load_checkpoint(train(cfg, resume=True))
+    assert resumed["epoch"] == 2
+    for k, v in straight["model"].items():
+        assert torch.equal(v, resumed["model"][k]), k
+    assert [h["val_loss"] for h in straight["history"]] == [
+        h["val_loss"] for h in resumed["history"]
+    ]
+
+
+def test_export_and_cli(tiny_dataset, tmp_path):
+    runner = CliRunner()
+    from parl.cli import app
+
+    config = tmp_path / "tiny.toml"
+    config.write_text(
+        (ROOT / "training" / "tiny.toml").read_text() + f'\nout_dir = "{tmp_path / "run"}"\n'
+    )
+    args = ["train", str(config), "--dataset", str(tiny_dataset), "--epochs", "1"]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(
+        app, ["export", str(tmp_path / "run" / "last.pt"), str(tmp_path / "bundle")]
+    )
+    assert res.exit_code == 0, res.output
+    manifest = json.loads((tmp_path / "bundle" / "manifest.json").read_text())
+    assert manifest["domain"] == "babyai"
+    assert len(manifest["data"]["hash"]) == 64
+    assert manifest["training"]["config"]["name"] == "tiny"
+    assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4
+    from parl.envs.babyai import goal_action, make
+
+    env = make("key-door")
+    obs, _ = env.reset(seed=12345)
+    plan = parl.load(tmp_path / "bundle").plan(obs, goal_action(env.unwrapped))
+    assert plan.stats is not None
+    res = runner.invoke(app, ["export", str(tmp_path / "nothing.pt"), str(tmp_path / "b2")])
+    assert res.exit_code == 2 and "no checkpoint" in res.output
+
+
+def test_bad_input(tiny_dataset, tmp_path):
+    cfg = tiny_config(tiny_dataset, tmp_path / "run", epochs=1)
+    with pytest.raises(DatasetError, match="config expects"):
+        train(replace(cfg, vocabulary=["<pad>", "pick-up", "red", "key"]))
+    last = train(cfg)
+    # resuming with another architecture names what it expected and what it found
+    with pytest.raises(CheckpointError, match="expected .*channels.*found"):
+        train(replace(cfg, channels=12, epochs=2), resume=True)
+    ckpt = load_checkpoint(last)
+    foreign = tmp_path / "foreign.pt"
+    save_checkpoint(foreign, {**ckpt, "architecture": "object"})
+    with pytest.raises(CheckpointError, match="'object'.*expected architecture 'grid'"):
+        export_checkpoint(foreign, tmp_path / "x")
+    reshaped = tmp_path / "reshaped.pt"
+    state = dict(ckpt["model"])
+    key = next(k for k in state if k.endswith("weight"))
+    state[key] = torch.zeros(3, 3)
+    save_checkpoint(reshaped, {**ckpt, "model": state})
+    with pytest.raises(CheckpointError, match="another architecture.*expected .*found \\[3, 3\\]"):
+        export_checkpoint(reshaped, tmp_path / "y")
+    raw = tmp_path / "raw.pt"
+    torch.save({"weights": 1}, raw)
+    with pytest.raises(CheckpointError, match="not a parl checkpoint"):
+        export_checkpoint(raw, tmp_path / "z")
+
+
+def test_a_tiny_model_fits_feasibility(tiny_dataset):
+    """Encoder + feasibility with the reachability channels fit a handful of states."""
+    import torch.nn.functional as F
+
+    from parl.models.grid import GridModel, GridModelConfig
+
+    torch.manual_seed(0)
+    data = load_trajectories(tiny_dataset, limit=12)
+    cfg = GridModelConfig(
+        vocab_size=len(data.schema.vocabulary),
+        channels=16,
+        encoder_dilations=(1, 2),
+        feasibility_heads=4,
+        feasibility_channels=8,
+        flood_steps=30,
+    )
+    model = GridModel(cfg)
+    opt = torch.optim.Adam(model.parameters(), 3e-3)
+    obs = torch.as_tensor(data.states).float()
+    table = torch.as_tensor(np.asarray(data.schema.token_table))
+    labels = torch.as_tensor(data.labels).float().reshape(-1)
+    reach = torch.as_tensor(data.reach).float()
+    n = len(obs)
+    for _ in range(120):
+        z = model.encoder(obs)
+        keys = model.feasibility.project(z).repeat_interleave(len(table), 0)
+        logits = model.feasibility.head(keys, table.repeat(n, 1))
+        loss = F.binary_cross_entropy_with_logits(logits, labels)
+        loss = loss + F.binary_cross_entropy(z[..., -2:].clamp(1e-6, 1 - 1e-6), reach)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    pred = logits.detach() > 0
+    y = labels.bool()
+    f1 = 2 * (pred & y).sum() / (2 * (pred & y).sum() + (pred ^ y).sum())
+    assert f1 > 0.9, float(f1)
