@@ -11,6 +11,7 @@ from parl.data.cli import app as data_app
 from parl.demo import demo_command
 from parl.eval.cli import eval_app
 from parl.language.cli import parse_command, vocab_command
+from parl.training.cli import export_command, train_command
 
 app = typer.Typer(help="parl: learning planning abstractions from language.", no_args_is_help=True)
 app.command("parse", help="Parse an instruction into its formula.")(parse_command)
@@ -18,6 +19,8 @@ app.command("vocab", help="Discover the action schema of a dataset or formula fi
 app.add_typer(data_app, name="data")
 app.add_typer(eval_app, name="eval")
 app.command("demo", help="Plan a Key-Door test scene in closed loop and write a GIF.")(demo_command)
+app.command("train", help="Train a model from a config under training/.")(train_command)
+app.command("export", help="Export a training checkpoint to a bundle.")(export_command)
 
 
 @app.command("bundle")
