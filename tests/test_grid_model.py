@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -110,9 +111,10 @@ def test_labels_agree_with_executing_every_action():
     assert checked > 500
 
 
-def test_export_matches_torch_at_any_batch_and_plans(tmp_path):
+@pytest.mark.parametrize("keys", [True, False])
+def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys):
     torch.manual_seed(0)
-    model = GridModel(CFG).eval()
+    model = GridModel(replace(CFG, feasibility_keys=keys)).eval()
     with torch.no_grad():  # perturb so that no layer is near-identity
         for p in model.parameters():
             p.add_(0.1 * torch.randn_like(p))

@@ -44,6 +44,7 @@ class GridModelConfig:
     transition_dilations: tuple[int, ...] = (1, 2, 4, 8)  # one per FiLM block (len = K)
     feasibility_channels: int = 16  # key width per feasibility head
     feasibility_heads: int = 8  # match heads of the feasibility model
+    feasibility_keys: bool = True  # project cells to keys per pair (False: match the latent)
     word_dim: int = 32  # word embedding size
     mlp_hidden: int = 64  # hidden units of the feasibility MLP
     flood_steps: int = 40  # propagation steps of the reachability channel (0 = none)
@@ -182,7 +183,9 @@ class GridTransition(nn.Module):
 class GridFeasibility(nn.Module):
     """``f``: latent ``[B, H, W, C]``, action -> feasibility probability ``[B]``.
 
-    Per cell, ``heads`` keys ``k_h = W_h z_cell`` (a 1x1 convolution, action-independent) are
+    Per cell, ``heads`` keys ``k_h = W_h z_cell`` (a 1x1 convolution, action-independent; with
+    ``feasibility_keys = False`` the latent cell itself, so that a pair costs a few thousand
+    multiply-adds: the encoder and transition do the per-state work once) are
     modulated feature-wise by the action, FiLM-style (``gamma_h(a) * k_h + beta_h(a)``, summed
     over features: a per-head match score of the cell for the action); the scores are max-pooled
     over cells ("some cell is the named object, and can be acted on") and a two-layer MLP of the
@@ -197,7 +200,10 @@ class GridFeasibility(nn.Module):
         hf = self.heads * self.width
         self.words = nn.Embedding(cfg.vocab_size, cfg.word_dim, padding_idx=0)
         e = cfg.max_tokens * cfg.word_dim
-        self.keys = nn.Linear(cfg.channels, hf)
+        if not cfg.feasibility_keys:
+            self.width = cfg.channels
+            hf = self.heads * self.width
+        self.keys = nn.Linear(cfg.channels, hf) if cfg.feasibility_keys else nn.Identity()
         self.query = nn.Sequential(
             nn.Linear(e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, hf + self.heads)
         )
@@ -216,8 +222,12 @@ class GridFeasibility(nn.Module):
         hf = self.heads * self.width
         gamma = q[:, :hf].reshape(-1, 1, self.heads, self.width)
         beta = q[:, hf:].reshape(-1, 1, self.heads)
-        k = keys.reshape(keys.shape[0], keys.shape[1], self.heads, self.width)
-        scores = (k * gamma).sum(-1) + beta  # [B, cells, heads]
+        if isinstance(self.keys, nn.Identity):  # every head matches the whole latent cell
+            scores = torch.bmm(keys, gamma.reshape(-1, self.heads, self.width).transpose(1, 2))
+            scores = scores + beta
+        else:
+            k = keys.reshape(keys.shape[0], keys.shape[1], self.heads, self.width)
+            scores = (k * gamma).sum(-1) + beta  # [B, cells, heads]
         return self.mlp(torch.cat([scores.amax(dim=1), e], dim=1)).squeeze(1)
 
     def logits(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:

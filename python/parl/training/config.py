@@ -31,6 +31,7 @@ class TrainConfig:
     channels: int = 32  # latent channels C of the 13x13xC map
     feasibility_channels: int = 16  # key width per feasibility head
     feasibility_heads: int = 8  # match heads of the feasibility model
+    feasibility_keys: bool = True  # per-pair key projection (False: heads match the latent)
     encoder_dilations: list[int] = field(default_factory=lambda: [1, 2, 4, 8, 1, 2, 4, 8])  # phi
     transition_dilations: list[int] = field(default_factory=lambda: [1, 2, 4, 8])  # T, one per word
     word_dim: int = 32  # action word embedding size

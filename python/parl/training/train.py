@@ -210,6 +210,7 @@ def model_config(cfg: TrainConfig, vocab_size: int, max_tokens: int) -> GridMode
         transition_dilations=tuple(cfg.transition_dilations),
         feasibility_channels=cfg.feasibility_channels,
         feasibility_heads=cfg.feasibility_heads,
+        feasibility_keys=cfg.feasibility_keys,
         word_dim=cfg.word_dim,
         mlp_hidden=cfg.mlp_hidden,
         flood_steps=cfg.flood_steps,
