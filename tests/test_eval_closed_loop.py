@@ -136,9 +136,12 @@ def test_failure_kinds_are_recorded() -> None:
     env.reset(seed=SEED)
     plan = shortest_plan(env)
     assert plan[0].verb == "pick-up"  # the key of the first locked door
-    twice = run_episode(env, SEED, Scripted([plan[0], plan[0]], then_oracle=False))
-    assert twice.end == "stuck" and twice.failure == "wrong plan"
+    again = Scripted([plan[0]] * 10, then_oracle=False)
+    twice = run_episode(env, SEED, again, max_actions=4)
+    assert twice.end == "action limit" and twice.failure == "wrong plan"
     assert twice.trace[0].progress and twice.trace[1].reason == "already carried"
+    assert twice.trace[1].feasible and not twice.trace[1].progress
+    assert again.calls[2][1] == [plan[0]]  # a no-op is masked like a failure
 
     short = make("key-door", **split_options("longer-steps", "test"), max_steps=25)
     limited = run_episode(short, SEED, OracleSource())
@@ -159,7 +162,7 @@ def test_failure_kind_rules() -> None:
     assert failure_kind(ep("step limit", ok, ok)) == "step limit"
     assert failure_kind(ep("step limit", ok, detour)) == "wrong plan"
     assert failure_kind(ep("step limit", ok, fail, ok)) == "infeasible plan"
-    assert failure_kind(ep("stuck", ok, detour)) == "wrong plan"
+    assert failure_kind(ep("action limit", ok, detour)) == "wrong plan"
 
 
 def test_bundle_evaluation_matches_the_reference_and_is_deterministic(babyai_bundle) -> None:

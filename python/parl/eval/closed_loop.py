@@ -2,9 +2,9 @@
 
 At every replanning step the source plans from the current observation to the goal parsed from
 the mission; the oracle controller executes the plan's first action; an action that just failed is
-masked at the root of the next search (and stays masked while the state is unchanged, so that two
-infeasible actions cannot alternate forever). A feasible action that changes nothing (picking up
-what is carried) ends the episode as ``stuck``: the deterministic search would repeat itself.
+masked at the root of the next search. An action that changed nothing (it failed before moving,
+or picked up what was already carried) is masked too, and the masks accumulate while the state
+stays the same: the deterministic search would otherwise propose the same action again.
 The episode succeeds when the env reports the mission done within its 200 low-level steps. Each
 step records the action, whether the environment could execute it, whether it brought the true
 goal one symbolic step closer, and the planning time.
@@ -154,14 +154,10 @@ def run_episode(
             episode.success = u.carrying is not None and u.carrying in u.instrs.desc.obj_set
             episode.end = "success" if episode.success else "mission failed"
             break
-        unchanged = np.array_equal(before, u.last_obs)
-        if unchanged and not result.success:
-            exclude.append(action)  # nothing changed: earlier failures still fail here
-        elif not unchanged:
+        if np.array_equal(before, u.last_obs):
+            exclude.append(action)  # nothing changed: the earlier masks still hold
+        else:
             exclude = [] if result.success else [action]
-        if unchanged and result.success:  # a no-op: the same search would come back
-            episode.end = "stuck"
-            break
         if result.truncated or episode.steps >= u.max_steps:
             episode.end = "step limit"
             break
