@@ -90,6 +90,10 @@ def f1_markdown(table: dict[str, Any]) -> str:
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     cells = " | ".join(_pct(o["f1"]) for o in offsets)
     lines.append(f"| {table['name']} | {_pct(table['average_f1'])} | {cells} |")
+    other = " | ".join(_pct(o["f1_infeasible"]) for o in offsets)
+    lines.append(
+        f"| F1 of the infeasible class | {_pct(table['all']['f1_infeasible'])} | {other} |"
+    )
     support = " | ".join(f"{o['positives']}+/{o['negatives']}-" for o in offsets)
     lines.append(f"| labels (feasible+/infeasible-) | | {support} |")
     return "\n".join(lines)
