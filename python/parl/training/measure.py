@@ -48,7 +48,9 @@ def feasibility_pairs_per_second(
 def closed_loop(
     bundle: str | Path, setting: str, options: dict[str, Any], tasks: int = 20, seed: int = 10**7
 ) -> dict[str, Any]:
-    """Plan, execute the first action with the oracle controller, replan; success rate."""
+    """Plan, execute the first action with the oracle controller, replan; success rate.
+
+    The next plan masks a first action that failed or changed nothing."""
     import parl
     from parl.envs.babyai import execute, goal_action, make
 
@@ -67,9 +69,12 @@ def closed_loop(
             if not plan.found:
                 outcome = "no plan"
                 break
+            before = u.last_obs.copy()
             res = execute(env, plan.actions[0])
             steps += res.steps
-            failed = [] if res.success else [plan.actions[0]]
+            # mask an action that failed, or that changed nothing (pick-up of what is carried)
+            unchanged = np.array_equal(before, u.last_obs)
+            failed = [plan.actions[0]] if not res.success or unchanged else []
             if u.carrying is u.task.target:
                 outcome = "success"
                 break
