@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -66,6 +67,9 @@ class SettingResult:
             "mean_replans": float(np.mean([e.replans for e in eps])) if eps else 0.0,
             "infeasible_executions": sum(
                 not s.feasible for s in steps if s.action and not s.cut_off
+            ),
+            "infeasible_reasons": dict(
+                Counter(s.reason for s in steps if s.action and not s.feasible and not s.cut_off)
             ),
             "planning_steps": len(steps),
             "planning_time": _ms([s.seconds for s in steps]),
