@@ -53,7 +53,7 @@ def success_table(results: list[dict[str, Any]]) -> str:
         "| Setting | Tasks | Success | Paper | "
         + " | ".join(k.capitalize() for k in FAILURE_KINDS)
         + " | Replans (mean) | Plan ms median / p95 | Reference ms median / p95"
-        " | Identical plans | Search |"
+        " | Identical plans | Search | Planner |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in results:
@@ -73,7 +73,8 @@ def success_table(results: list[dict[str, Any]]) -> str:
             f"| {r['title']} | {s['tasks']} | **{s['success_rate']:.2f}** | {s['paper']:.2f} | "
             + " | ".join(str(s["failure_kinds"][k]) for k in FAILURE_KINDS)
             + f" | {s['mean_replans']:.1f} | {_fmt(t['median_ms'])} / {_fmt(t['p95_ms'])}"
-            f" | {_fmt(ref['median_ms'])} / {_fmt(ref['p95_ms'])} | {identical} | {search} |"
+            f" | {_fmt(ref['median_ms'])} / {_fmt(ref['p95_ms'])} | {identical} | {search}"
+            f" | {r['source']} |"
         )
     return "\n".join(lines)
 
