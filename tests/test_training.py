@@ -193,3 +193,14 @@ def test_a_tiny_model_fits_feasibility(tiny_dataset):
     y = labels.bool()
     f1 = 2 * (pred & y).sum() / (2 * (pred & y).sum() + (pred ^ y).sum())
     assert f1 > 0.9, float(f1)
+
+
+def test_withheld_combinations_are_never_labelled():
+    from parl.envs.babyai import SCHEMA
+    from parl.language import discover_schema
+    from parl.training.data import allowed_actions
+
+    schema = discover_schema([[a] for a in SCHEMA.actions])
+    allowed = allowed_actions(schema, ["red key"])
+    left_out = sorted(set(range(len(schema.actions))) - set(allowed.tolist()))
+    assert [str(schema.actions[i]) for i in left_out] == ["(pick-up red key)"]

@@ -142,6 +142,19 @@ def load_trajectories(
     )
 
 
+def allowed_actions(schema: ActionSchema, withhold: list[str]) -> np.ndarray:
+    """Indices of the schema actions that name no withheld concept combination ("red key").
+
+    A withheld combination is absent from every training scene, so labelling its actions would
+    teach "always infeasible" instead of composing the concepts; they are never asked about.
+    """
+    combos = [frozenset(c.split()) for c in withhold]
+    return np.asarray(
+        [i for i, a in enumerate(schema.actions) if not any(c <= a.args[0] for c in combos)],
+        np.int64,
+    )
+
+
 def split(num: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """A fixed random (train, validation) split of trajectory indices."""
     perm = np.random.default_rng([seed, 7]).permutation(num)
@@ -180,11 +193,12 @@ def make_batch(
     max_suffix: int,
     dense: int,
     every_action: bool = False,
+    choices: np.ndarray | None = None,
 ) -> Batch:
     """Cut a suffix of each trajectory in ``rows`` (random when ``rng``, else the whole one).
 
-    ``dense`` extra actions per state are drawn at random, or with ``every_action`` all schema
-    actions in order.
+    ``dense`` extra actions per state are drawn at random (among the action indices ``choices``,
+    by default all), or with ``every_action`` all schema actions in order.
     """
     n = data.n[rows]
     start = np.zeros(len(rows), np.int64) if rng is None else rng.integers(0, n)
@@ -218,7 +232,8 @@ def make_batch(
         dense_labels = all_labels
     elif n_dense:
         draw = rng if rng is not None else np.random.default_rng(0)
-        dense_idx = draw.integers(0, len(table), size=(B, T + 1, n_dense))
+        pool = np.arange(len(table)) if choices is None else np.asarray(choices)
+        dense_idx = pool[draw.integers(0, len(pool), size=(B, T + 1, n_dense))]
         dense_labels = np.take_along_axis(all_labels, dense_idx, axis=2)
     return Batch(
         states=states,

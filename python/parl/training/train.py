@@ -45,6 +45,7 @@ from parl.training.config import TrainConfig
 from parl.training.data import (
     Batch,
     Trajectories,
+    allowed_actions,
     check_vocabulary,
     dataset_hash,
     load_trajectories,
@@ -266,6 +267,9 @@ def train_model(
     except Exception:  # noqa: BLE001 - a shard file has no meta; the hash still identifies it
         pass
 
+    withhold = data_info.get("collection", {}).get("options", {}).get("withhold", [])
+    choices = allowed_actions(data.schema, list(withhold))
+
     # --- model, optimiser, schedule
     mcfg = model_config(cfg, len(data.schema.vocabulary), data.schema.max_tokens)
     model = GridModel(mcfg)
@@ -322,9 +326,8 @@ def train_model(
             leave=False,
         )
         for step in bar:
-            batch = make_batch(
-                data, mine[step * B : (step + 1) * B], rng, cfg.max_suffix, cfg.dense_actions
-            )
+            rows = mine[step * B : (step + 1) * B]
+            batch = make_batch(data, rows, rng, cfg.max_suffix, cfg.dense_actions, choices=choices)
             out = net(to_tensors(batch))
             loss = combine(out, cfg)
             opt.zero_grad(set_to_none=True)
