@@ -35,9 +35,9 @@ def run_demo(
     bundle: str | Path | None = None,
     out: str | Path = "parl-demo.gif",
     seed: int = TEST_SEED,
-    beam_width: int = 16,
+    beam_width: int = 8,
     horizon: int = 8,
-    threshold: float = 0.5,
+    threshold: float = 0.99,
     tile_size: int = 24,
     echo=print,
 ) -> tuple[Episode, Path]:
@@ -87,9 +87,9 @@ def demo_command(
         Path | None, typer.Option(help="a BabyAI bundle (default: the packaged Key-Door one)")
     ] = None,
     seed: Annotated[int, typer.Option(help="the test task's seed")] = TEST_SEED,
-    beam: Annotated[int, typer.Option(help="beam width")] = 16,
+    beam: Annotated[int, typer.Option(help="beam width")] = 8,
     horizon: Annotated[int, typer.Option(help="most abstract actions per plan")] = 8,
-    threshold: Annotated[float, typer.Option(help="accept threshold")] = 0.5,
+    threshold: Annotated[float, typer.Option(help="accept threshold")] = 0.99,
 ) -> None:
     """Plan a Key-Door test scene in closed loop, print the plans, write a GIF of the episode."""
     run_demo(bundle, out, seed, beam, horizon, threshold, echo=typer.echo)
