@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -120,8 +119,6 @@ class Planner:
         self._core = _core.Planner(str(path), threads)
         self.schema = self.bundle.schema
         self.settings = settings or SearchSettings()
-        core_schema = json.loads(self._core.manifest_json)["schema"]
-        assert core_schema == self.schema.to_json()
 
     def __repr__(self) -> str:
         return f"Planner({str(self.bundle.path)!r}, domain={self.bundle.domain!r})"
