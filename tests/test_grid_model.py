@@ -54,6 +54,24 @@ def test_shapes_and_ranges():
     assert p.shape == (3,) and bool(((p >= 0) & (p <= 1)).all())
 
 
+@pytest.mark.parametrize("keys", [False, True])
+def test_scoring_many_actions_at_once_equals_scoring_each(keys):
+    """Training's batched dense scoring is the exported per-pair head, action by action."""
+    torch.manual_seed(0)
+    model = GridModel(replace(CFG, feasibility_keys=keys)).eval()
+    with torch.no_grad():
+        z = model.encoder(torch.as_tensor(observations(n=3)))
+        keys_ = model.feasibility.project(z)
+        actions = torch.as_tensor(np.asarray(SCHEMA.token_table))[None].expand(3, -1, -1)
+        many = model.feasibility.head_many(keys_, actions)
+        each = torch.stack(
+            [model.feasibility.head(keys_, actions[:, d]) for d in range(actions.shape[1])], 1
+        )
+    assert many.shape == (3, len(SCHEMA.actions))
+    torch.testing.assert_close(many, each, rtol=0, atol=1e-5)
+    assert float(many.std()) > 0  # different actions get different scores
+
+
 def test_encoder_is_local_and_sees_the_whole_grid():
     """A change in one cell changes the latent there most, and reaches far cells too."""
     torch.manual_seed(0)

@@ -230,6 +230,24 @@ class GridFeasibility(nn.Module):
             scores = (k * gamma).sum(-1) + beta  # [B, cells, heads]
         return self.mlp(torch.cat([scores.amax(dim=1), e], dim=1)).squeeze(1)
 
+    def head_many(self, keys: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Logits ``[B, D]`` of ``D`` actions ``[B, D, K]`` per state, equal to :meth:`head` on
+        each (state, action) pair but without copying the keys per action (training's dense
+        labels score many actions per rolled state)."""
+        B, D = actions.shape[:2]
+        e = self.words(actions).flatten(2)  # [B, D, K * word_dim]
+        q = self.query(e)
+        hf = self.heads * self.width
+        gamma = q[..., :hf].reshape(B, D, self.heads, self.width)
+        beta = q[..., hf:]  # [B, D, heads]
+        if isinstance(self.keys, nn.Identity):
+            scores = torch.bmm(keys, gamma.reshape(B, D * self.heads, self.width).transpose(1, 2))
+            pooled = scores.amax(dim=1).view(B, D, self.heads)
+        else:
+            k = keys.reshape(B, keys.shape[1], self.heads, self.width)
+            pooled = torch.einsum("bnhw,bdhw->bdnh", k, gamma).amax(dim=2)
+        return self.mlp(torch.cat([pooled + beta, e], dim=-1)).squeeze(-1)
+
     def logits(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.head(self.project(latent), action)
 

@@ -76,7 +76,7 @@ class Rollout(nn.Module):
     def forward(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         enc, trans, feas = self.model.encoder, self.model.transition, self.model.feasibility
         B, T1 = b["state_mask"].shape
-        D, K = b["dense_actions"].shape[2], b["actions"].shape[2]
+        D = b["dense_actions"].shape[2]
         # phi of every reached state (the targets), computed once, padding skipped
         flat = b["state_mask"].reshape(-1)
         obs = b["states"].reshape(B * T1, *b["states"].shape[2:])[flat].float()
@@ -90,9 +90,7 @@ class Rollout(nn.Module):
             rolled.append(z)
             projected = feas.project(z)
             if D:
-                pi = projected.repeat_interleave(D, dim=0)
-                logits = feas.head(pi, b["dense_actions"][:, i].reshape(B * D, K))
-                dense_logits.append(logits.view(B, D))
+                dense_logits.append(feas.head_many(projected, b["dense_actions"][:, i]))
             if i == T1 - 1:
                 break
             step_logits.append(feas.head(projected, b["actions"][:, i]))
