@@ -68,7 +68,7 @@ def compare(path: Path, searches: int, settings: dict, seed: int = 0) -> dict:
     ref_wall, equal, max_score_diff = 0.0, 0, 0.0
     for i, p in enumerate(rust_plans):
         m = None if masks is None else masks[i]
-        goal = np.array([goals[i].matches(a) for a in actions])
+        goal = bundle.schema.goal_mask(goals[i])
         t = time.perf_counter()
         ref = reference_plan(
             model.feasibility, model.transition, table, latents[i], goal, mask=m, **settings

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from parl import AbstractAction, ActionSchema, SchemaError, UnknownWordError
@@ -43,6 +44,9 @@ def test_patterns_leave_slots_open(schema: ActionSchema) -> None:
     assert schema.matching(red_key) == [0]
     assert red_key == AbstractAction("pick-up", (frozenset({"key", "red"}),))
     assert key.matches(red_key) and not red_key.matches(key)
+    mask = schema.goal_mask(key)
+    assert mask.dtype == bool and mask.shape == (len(schema.actions),)
+    assert sorted(np.flatnonzero(mask)) == schema.matching(key)
 
 
 def test_bad_patterns_are_errors(schema: ActionSchema) -> None:

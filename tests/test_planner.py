@@ -26,7 +26,7 @@ def random_observations(bundle, n: int, seed: int):
 
 def reference_for(bundle, model: OnnxModel, latent, mask, goal, **settings):
     table = np.asarray(bundle.schema.token_table, dtype=np.int64)
-    goal_mask = np.array([goal.matches(a) for a in bundle.schema.actions])
+    goal_mask = bundle.schema.goal_mask(goal)
     return reference_plan(
         model.feasibility, model.transition, table, latent, goal_mask, mask=mask, **settings
     )

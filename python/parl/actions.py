@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
 
+import numpy as np
+
 from parl.errors import SchemaError, UnknownWordError
 
 PAD = "<pad>"
@@ -287,6 +289,13 @@ class ActionSchema:
         """Indices of every enumerated action that satisfies the pattern."""
         self.validate_pattern(pattern)
         return [i for i, a in enumerate(self.actions) if pattern.matches(a)]
+
+    def goal_mask(self, pattern: AbstractAction) -> np.ndarray:
+        """Bool ``[n_actions]``: which enumerated actions satisfy the goal pattern (the
+        planner's goal test, as :meth:`matching` gives their indices)."""
+        mask = np.zeros(len(self.actions), bool)
+        mask[self.matching(pattern)] = True
+        return mask
 
     def format(self, action: AbstractAction) -> str:
         """Print an action with its concepts in schema (category) order."""

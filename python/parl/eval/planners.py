@@ -106,7 +106,7 @@ class BundleSource:
         from parl.planning.reference import reference_plan
 
         assert self._model is not None
-        goal_mask = np.array([goal.matches(a) for a in self.schema.actions])
+        goal_mask = self.schema.goal_mask(goal)
         index = self.schema.action_index
         start = time.perf_counter()
         latent = self._model.encode(np.asarray(observation, np.float32)[None])[0]
