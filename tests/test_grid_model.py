@@ -117,7 +117,9 @@ def test_labels_agree_with_executing_every_action():
             for step in range(len(plan) + 1):
                 labels = feasibility_labels(env.unwrapped.last_obs, codes)
                 for i, action in enumerate(SCHEMA.actions):
-                    assert execute(copy.deepcopy(env), action).success == labels[i], (
+                    result = execute(copy.deepcopy(env), action)
+                    changes = result.success and result.reason != "already carried"
+                    assert changes == labels[i], (
                         setting,
                         seed,
                         step,

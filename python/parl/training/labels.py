@@ -5,13 +5,16 @@ the end of each failure trajectory), while the planner asks about every action i
 reaches. :func:`feasibility_labels` reads the full observation and applies the oracle
 controller's rules (:func:`parl.envs.babyai.execute`):
 
-* ``(pick-up c t)``: feasible iff the agent carries that object already, or the object is in the
-  scene next to a cell the agent can walk to (empty cells and unlocked doors, flooded from the
-  agent);
+* ``(pick-up c t)``: feasible iff the object is in the scene next to a cell the agent can walk to
+  (empty cells and unlocked doors, flooded from the agent). Picking up what is already carried
+  is labelled infeasible: the controller reports it as done, but it changes nothing, and a
+  planner that rates such no-ops feasible fills its plans with them (``(pick-up X)`` twice in a
+  row was in 57% of the plans of a model trained with the no-op counted as feasible);
 * ``(open c door)``: feasible iff a door of colour ``c`` that is not open lies next to a reachable
   cell and is either merely closed or locked with the agent carrying the key of colour ``c``.
 
-``tests/test_training.py`` checks these labels against executing each action in the env.
+``tests/test_grid_model.py`` checks these labels against executing each action in the env (an
+action is feasible when it succeeds and is not a no-op).
 """
 
 from __future__ import annotations
@@ -79,5 +82,5 @@ def feasibility_labels(observation: np.ndarray, codes: np.ndarray) -> np.ndarray
             has_key = carried == (KEY, int(c))
             out[i] = bool((cells & ((state == 1) | has_key)).any())
         else:
-            out[i] = carried == (int(t), int(c)) or bool(cells.any())
+            out[i] = carried != (int(t), int(c)) and bool(cells.any())
     return out
