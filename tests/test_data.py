@@ -18,8 +18,8 @@ from typer.testing import CliRunner
 from parl.data import SCHEMA_VERSION, Dataset, write_shard
 from parl.data.cli import app
 from parl.data.collect import CollectConfig, collect
-from parl.data.demos import collect_trajectory
-from parl.envs.babyai import OBS_SHAPE, SCHEMA, make
+from parl.data.demos import MAX_DETOURS, collect_trajectory, detour_actions
+from parl.envs.babyai import OBS_SHAPE, SCHEMA, execute, make
 from parl.errors import DatasetError, InputError
 
 PYTHON_DIR = Path(__file__).resolve().parents[1] / "python"
@@ -63,6 +63,30 @@ def test_trajectory_records_states_segments_and_labels():
         for a in t.low_actions:
             env.step(int(a))
         assert np.array_equal(env.last_obs, t.states[-1])
+
+
+def test_detours_pick_up_distractors_and_still_reach_the_goal():
+    env = make("all-objects")
+    lengthened = 0
+    for seed in range(30):
+        plain = collect_trajectory(env, seed)
+        t = collect_trajectory(env, seed, detour_prob=0.5)
+        again = collect_trajectory(env, seed, detour_prob=0.5)
+        assert t.actions == again.actions and np.array_equal(t.states, again.states)
+        assert plain.success and t.success and all(t.feasible)
+        extra = len(t.actions) - len(plain.actions)
+        assert 0 <= extra <= 2 * MAX_DETOURS  # a detour may cost a re-pick-up besides itself
+        if extra:
+            lengthened += 1
+            assert t.actions[-1] == plain.actions[-1] == t.goal  # it still ends at the goal
+        # a successful step either follows a shortest plan or is a reachable distractor pick-up
+        env.reset(seed=seed)
+        for action in t.actions:
+            assert action.verb == "open" or action in detour_actions(env) or action == t.goal
+            execute(env, action)
+    assert lengthened >= 10
+    # without detours nothing changes: the demonstration is the shortest plan
+    assert collect_trajectory(env, 3).actions == collect_trajectory(env, 3, detour_prob=0.0).actions
 
 
 def test_round_trip(tmp_path):

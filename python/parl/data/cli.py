@@ -71,6 +71,9 @@ def collect(
     workers: Annotated[int, typer.Option("--workers", "-w")] = 2,
     seed: Annotated[int, typer.Option(help="trajectory j uses seed + j")] = 0,
     failure_prob: Annotated[float, typer.Option(help="share of failure trajectories")] = 0.2,
+    detour_prob: Annotated[
+        float, typer.Option(help="chance of a distractor pick-up before each demonstrated step")
+    ] = 0.0,
     shard_size: Annotated[int, typer.Option(help="trajectories per shard")] = 1000,
     split: Annotated[
         str | None, typer.Option(help="paper split as SPLIT/PART, e.g. longer-steps/train")
@@ -99,7 +102,7 @@ def collect(
         ):
             if value:
                 options[key] = value
-        config = CollectConfig(setting, num, seed, failure_prob, shard_size, options)
+        config = CollectConfig(setting, num, seed, failure_prob, shard_size, options, detour_prob)
         start = time.perf_counter()
         run(out, config, workers=workers, progress=not quiet)
         elapsed = time.perf_counter() - start

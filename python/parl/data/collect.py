@@ -36,6 +36,7 @@ class CollectConfig:
     failure_prob: float = 0.2
     shard_size: int = 1000
     options: dict[str, Any] = field(default_factory=dict)
+    detour_prob: float = 0.0  # chance of a distractor pick-up before each step (0: plans only)
 
     def validated(self) -> CollectConfig:
         from parl.envs.babyai import TaskOptions
@@ -46,6 +47,8 @@ class CollectConfig:
             raise InputError(f"shard_size must be positive, got {self.shard_size}")
         if not 0.0 <= self.failure_prob <= 1.0:
             raise InputError(f"failure_prob must be in [0, 1], got {self.failure_prob}")
+        if not 0.0 <= self.detour_prob <= 1.0:
+            raise InputError(f"detour_prob must be in [0, 1], got {self.detour_prob}")
         opts = TaskOptions.create(self.setting, **self.options)
         full = opts.to_json()
         full.pop("setting")
@@ -56,6 +59,7 @@ class CollectConfig:
             self.failure_prob,
             self.shard_size,
             full,
+            self.detour_prob,
         )
 
     @property
@@ -65,6 +69,8 @@ class CollectConfig:
     def to_json(self) -> dict[str, Any]:
         data = asdict(self)
         data["options"] = {"setting": self.setting, **self.options}
+        if not self.detour_prob:  # datasets collected before the option resume unchanged
+            del data["detour_prob"]
         return data
 
 
@@ -88,7 +94,9 @@ def collect_shard(config: CollectConfig, directory: Path, shard: int) -> int:
     lo = shard * config.shard_size
     hi = min(config.num_trajectories, lo + config.shard_size)
     trajs = [
-        collect_trajectory(env, config.seed + j, config.failure_prob, index=j)
+        collect_trajectory(
+            env, config.seed + j, config.failure_prob, index=j, detour_prob=config.detour_prob
+        )
         for j in range(lo, hi)
     ]
     attrs = {"shard": shard, "first_index": lo, "config": config.to_json()}

@@ -3,7 +3,11 @@
 With probability ``failure_prob`` the trajectory is a failure trajectory: it executes a random
 prefix of the plan (0 to len - 1 actions), then one action the planner deems infeasible (a kind
 drawn uniformly among those available, then an action uniformly), executed in the environment and
-labelled by what the environment did. Every random choice derives from the seed.
+labelled by what the environment did. With ``detour_prob`` > 0, a successful demonstration
+sometimes picks up a reachable distractor before its next step (at most :data:`MAX_DETOURS`
+times; picking up drops what is carried) and replans from there: shortest plans alone never
+show what such an action does, and a planner exploits a transition model that has never seen it.
+Every random choice derives from the seed.
 """
 
 from __future__ import annotations
@@ -13,11 +17,29 @@ import numpy as np
 from parl.data.records import Trajectory
 from parl.envs.babyai import BabyAIEnv, execute, goal_action, shortest_plan
 from parl.envs.babyai.infeasible import infeasible_actions
+from parl.envs.babyai.navigation import flood, touches
+from parl.envs.babyai.planner import describe
 from parl.errors import ParlError
+
+#: Most distractor pick-ups inserted into one demonstration.
+MAX_DETOURS = 2
+
+
+def detour_actions(env) -> list:
+    """Pick-ups of reachable objects other than the task's target and what is carried."""
+    u = env.unwrapped
+    reached = flood(u)
+    out = []
+    for k, obj in enumerate(u.grid.grid):
+        if obj is None or obj.type in ("wall", "door") or obj is u.task.target:
+            continue
+        if touches(reached, (k % u.width, k // u.width)):
+            out.append(describe(obj))
+    return out
 
 
 def collect_trajectory(
-    env: BabyAIEnv, seed: int, failure_prob: float = 0.0, index: int = 0
+    env: BabyAIEnv, seed: int, failure_prob: float = 0.0, index: int = 0, detour_prob: float = 0.0
 ) -> Trajectory:
     """Reset ``env`` with ``seed`` and record one (possibly failure) demonstration."""
     u = env.unwrapped
@@ -41,10 +63,17 @@ def collect_trajectory(
         segments.append(len(low_act))
         return res.success and not res.terminated and not res.truncated
 
-    for action in todo:
-        if not run(action):
-            break
-    else:
+    todo, detours, ok = list(todo), 0, True
+    while todo and ok:
+        if not failure and detours < MAX_DETOURS and detour_prob and rng.random() < detour_prob:
+            options = detour_actions(u)
+            if options:
+                detours += 1
+                ok = run(options[int(rng.integers(0, len(options)))])
+                todo = (shortest_plan(u) or []) if ok else []
+                continue
+        ok = run(todo.pop(0))
+    if ok:
         if failure:
             options = {k: v for k, v in infeasible_actions(u).items() if v}
             kinds = sorted(options)
