@@ -109,9 +109,11 @@ def test_export_and_cli(tiny_dataset, tmp_path):
     config.write_text(
         (ROOT / "training" / "tiny.toml").read_text() + f'\nout_dir = "{tmp_path / "run"}"\n'
     )
-    args = ["train", str(config), "--dataset", str(tiny_dataset), "--epochs", "1"]
-    res = runner.invoke(app, args)
+    args = ["train", str(config), "--dataset", str(tiny_dataset), "--epochs", "2"]
+    res = runner.invoke(app, [*args, "--stop-after", "1"])
     assert res.exit_code == 0, res.output
+    ckpt = torch.load(tmp_path / "run" / "last.pt", weights_only=False)
+    assert ckpt["epoch"] == 1 and ckpt["config"]["epochs"] == 2  # stopped early, same schedule
     res = runner.invoke(
         app, ["export", str(tmp_path / "run" / "last.pt"), str(tmp_path / "bundle")]
     )

@@ -24,6 +24,10 @@ def train_command(
     epochs: Annotated[int | None, typer.Option(help="override the config's epochs")] = None,
     out_dir: Annotated[Path | None, typer.Option(help="override the run directory")] = None,
     dataset: Annotated[Path | None, typer.Option(help="override the dataset directory")] = None,
+    stop_after: Annotated[
+        int | None,
+        typer.Option(help="end this run after N epochs; the schedule still spans the config's"),
+    ] = None,
 ) -> None:
     """Train the BabyAI grid model; checkpoints every epoch to <run dir>/last.pt (and best.pt).
 
@@ -40,7 +44,7 @@ def train_command(
             cfg.out_dir = str(out_dir)
         if dataset is not None:
             cfg.dataset = str(dataset)
-        last = train(cfg, resume=resume)
+        last = train(cfg, resume=resume, stop_after=stop_after)
     except ParlError as exc:
         _fail(exc)
         return
