@@ -19,6 +19,15 @@ def _fail(exc: ParlError) -> None:
     raise typer.Exit(2)
 
 
+def _run_collection(out: Path, config: object, workers: int, quiet: bool) -> float:
+    """Collect (or resume) ``config`` into ``out``; returns the wall seconds."""
+    from parl.data.collect import collect as run
+
+    start = time.perf_counter()
+    run(out, config, workers=workers, progress=not quiet)
+    return time.perf_counter() - start
+
+
 @app.command()
 def info(
     path: Annotated[Path, typer.Argument(help="dataset directory or shard file")],
@@ -86,7 +95,6 @@ def collect(
 ) -> None:
     """Collect demonstrations (planner + oracle controller) on N worker processes."""
     from parl.data.collect import CollectConfig
-    from parl.data.collect import collect as run
     from parl.envs.babyai import split_options
 
     try:
@@ -103,9 +111,7 @@ def collect(
             if value:
                 options[key] = value
         config = CollectConfig(setting, num, seed, failure_prob, shard_size, options, detour_prob)
-        start = time.perf_counter()
-        run(out, config, workers=workers, progress=not quiet)
-        elapsed = time.perf_counter() - start
+        elapsed = _run_collection(out, config, workers, quiet)
     except ParlError as exc:
         _fail(exc)
         return
@@ -130,7 +136,6 @@ def collect_kitchen(
     quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
 ) -> None:
     """Collect kitchen interaction data (3 x 6 actions per scene, plus failures) on N workers."""
-    from parl.data.collect import collect as run
     from parl.data.kitchen_demos import KitchenCollectConfig
 
     try:
@@ -142,9 +147,7 @@ def collect_kitchen(
             setting, scenes, seed, failure_keep=failure_keep, shard_size=shard_size,
             options=options, camera=camera,
         )  # fmt: skip
-        start = time.perf_counter()
-        run(out, config, workers=workers, progress=not quiet)
-        elapsed = time.perf_counter() - start
+        elapsed = _run_collection(out, config, workers, quiet)
     except ParlError as exc:
         _fail(exc)
         return
