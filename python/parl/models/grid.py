@@ -215,31 +215,31 @@ class GridFeasibility(nn.Module):
         """The action-independent part: latent -> keys ``[B, H * W, heads * width]``."""
         return self.keys(latent.flatten(1, 2))
 
-    def head(self, keys: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """Logits ``[B]`` from :meth:`project`'s keys (repeated per action in training)."""
-        e = self.words(action).flatten(1)
+    def _condition(self, action: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Token ids ``[..., K]`` -> the action embedding ``e [..., K * word_dim]`` and its
+        FiLM terms ``gamma [..., heads, width]``, ``beta [..., heads]``."""
+        e = self.words(action).flatten(-2)
         q = self.query(e)
         hf = self.heads * self.width
-        gamma = q[:, :hf].reshape(-1, 1, self.heads, self.width)
-        beta = q[:, hf:].reshape(-1, 1, self.heads)
+        return e, q[..., :hf].unflatten(-1, (self.heads, self.width)), q[..., hf:]
+
+    def head(self, keys: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Logits ``[B]`` from :meth:`project`'s keys, one action ``[B, K]`` per state (the
+        exported graph)."""
+        e, gamma, beta = self._condition(action)
         if isinstance(self.keys, nn.Identity):  # every head matches the whole latent cell
-            scores = torch.bmm(keys, gamma.reshape(-1, self.heads, self.width).transpose(1, 2))
-            scores = scores + beta
+            scores = torch.bmm(keys, gamma.transpose(1, 2))
         else:
             k = keys.reshape(keys.shape[0], keys.shape[1], self.heads, self.width)
-            scores = (k * gamma).sum(-1) + beta  # [B, cells, heads]
-        return self.mlp(torch.cat([scores.amax(dim=1), e], dim=1)).squeeze(1)
+            scores = (k * gamma[:, None]).sum(-1)  # [B, cells, heads]
+        return self.mlp(torch.cat([scores.amax(dim=1) + beta, e], dim=1)).squeeze(1)
 
     def head_many(self, keys: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Logits ``[B, D]`` of ``D`` actions ``[B, D, K]`` per state, equal to :meth:`head` on
         each (state, action) pair but without copying the keys per action (training's dense
         labels score many actions per rolled state)."""
         B, D = actions.shape[:2]
-        e = self.words(actions).flatten(2)  # [B, D, K * word_dim]
-        q = self.query(e)
-        hf = self.heads * self.width
-        gamma = q[..., :hf].reshape(B, D, self.heads, self.width)
-        beta = q[..., hf:]  # [B, D, heads]
+        e, gamma, beta = self._condition(actions)
         if isinstance(self.keys, nn.Identity):
             scores = torch.bmm(keys, gamma.reshape(B, D * self.heads, self.width).transpose(1, 2))
             pooled = scores.amax(dim=1).view(B, D, self.heads)
