@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from parl.data import SCHEMA_VERSION, Dataset, write_shard
 from parl.data.cli import app
 from parl.data.collect import CollectConfig, collect
-from parl.data.demos import MAX_DETOURS, collect_trajectory, detour_actions
+from parl.data.demos import MAX_DETOURS, collect_trajectory, detour_actions, feasible_actions
 from parl.envs.babyai import OBS_SHAPE, SCHEMA, execute, make
 from parl.errors import DatasetError, InputError
 
@@ -87,6 +87,60 @@ def test_detours_pick_up_distractors_and_still_reach_the_goal():
     assert lengthened >= 10
     # without detours nothing changes: the demonstration is the shortest plan
     assert collect_trajectory(env, 3).actions == collect_trajectory(env, 3, detour_prob=0.0).actions
+
+
+def test_feasible_actions_are_exactly_those_that_succeed_and_change_the_state():
+    import copy
+
+    env = make("all-objects")
+    checked = 0
+    for seed in range(6):
+        env.reset(seed=seed)
+        for step in [None, *collect_trajectory(env, seed).actions[:-1]]:
+            if step is not None:
+                execute(env, step)
+            feasible = set(feasible_actions(env))
+            u = env.unwrapped
+            candidates = {a for a in map(_describe, u.grid.grid) if a is not None} | feasible
+            for action in sorted(candidates, key=str):
+                trial = copy.deepcopy(env)
+                before = trial.unwrapped.last_obs.copy()
+                result = execute(trial, action)
+                changed = not np.array_equal(before, trial.unwrapped.last_obs)
+                assert (action in feasible) == (result.success and changed), (seed, action)
+                checked += 1
+    assert checked > 100
+
+
+def _describe(obj):
+    from parl.envs.babyai.planner import describe
+
+    return None if obj is None or obj.type == "wall" else describe(obj)
+
+
+def test_exploration_trajectories_leave_the_plan_but_are_never_longer_than_it():
+    env = make("all-objects", max_plan_length=3)
+    explored = 0
+    for seed in range(40):
+        plain = collect_trajectory(env, seed)
+        t = collect_trajectory(env, seed, explore_prob=0.5)
+        again = collect_trajectory(env, seed, explore_prob=0.5)
+        assert t.actions == again.actions and np.array_equal(t.states, again.states)
+        assert all(t.feasible) and len(t.actions) <= t.plan_length
+        if t.actions != plain.actions:
+            explored += 1
+            k = next(
+                i for i, (a, b) in enumerate(zip(t.actions, plain.actions, strict=False)) if a != b
+            )
+            assert t.actions[:k] == plain.actions[:k]  # a plan prefix, then off the plan
+        env.reset(seed=seed)
+        for action in t.actions:  # every action was feasible when it was taken
+            assert action in feasible_actions(env)
+            execute(env, action)
+    assert explored >= 10
+    # without exploration nothing changes
+    plain = collect_trajectory(env, 3)
+    assert plain.actions == collect_trajectory(env, 3, explore_prob=0.0).actions
 
 
 def test_round_trip(tmp_path):

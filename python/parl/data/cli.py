@@ -83,6 +83,9 @@ def collect(
     detour_prob: Annotated[
         float, typer.Option(help="chance of a distractor pick-up before each demonstrated step")
     ] = 0.0,
+    explore_prob: Annotated[
+        float, typer.Option(help="share of exploration trajectories (plan prefix, random actions)")
+    ] = 0.0,
     shard_size: Annotated[int, typer.Option(help="trajectories per shard")] = 1000,
     split: Annotated[
         str | None, typer.Option(help="paper split as SPLIT/PART, e.g. longer-steps/train")
@@ -110,7 +113,9 @@ def collect(
         ):
             if value:
                 options[key] = value
-        config = CollectConfig(setting, num, seed, failure_prob, shard_size, options, detour_prob)
+        config = CollectConfig(
+            setting, num, seed, failure_prob, shard_size, options, detour_prob, explore_prob
+        )
         elapsed = _run_collection(out, config, workers, quiet)
     except ParlError as exc:
         _fail(exc)

@@ -37,6 +37,7 @@ class CollectConfig:
     shard_size: int = 1000
     options: dict[str, Any] = field(default_factory=dict)
     detour_prob: float = 0.0  # chance of a distractor pick-up before each step (0: plans only)
+    explore_prob: float = 0.0  # share of exploration trajectories (plan prefix, random actions)
 
     def validated(self) -> CollectConfig:
         from parl.envs.babyai import TaskOptions
@@ -49,6 +50,8 @@ class CollectConfig:
             raise InputError(f"failure_prob must be in [0, 1], got {self.failure_prob}")
         if not 0.0 <= self.detour_prob <= 1.0:
             raise InputError(f"detour_prob must be in [0, 1], got {self.detour_prob}")
+        if not 0.0 <= self.explore_prob <= 1.0:
+            raise InputError(f"explore_prob must be in [0, 1], got {self.explore_prob}")
         opts = TaskOptions.create(self.setting, **self.options)
         full = opts.to_json()
         full.pop("setting")
@@ -60,6 +63,7 @@ class CollectConfig:
             self.shard_size,
             full,
             self.detour_prob,
+            self.explore_prob,
         )
 
     @property
@@ -69,8 +73,9 @@ class CollectConfig:
     def to_json(self) -> dict[str, Any]:
         data = asdict(self)
         data["options"] = {"setting": self.setting, **self.options}
-        if not self.detour_prob:  # datasets collected before the option resume unchanged
-            del data["detour_prob"]
+        for key in ("detour_prob", "explore_prob"):  # older datasets resume unchanged
+            if not data[key]:
+                del data[key]
         return data
 
 
@@ -95,7 +100,12 @@ def collect_shard(config: CollectConfig, directory: Path, shard: int) -> int:
     hi = min(config.num_trajectories, lo + config.shard_size)
     trajs = [
         collect_trajectory(
-            env, config.seed + j, config.failure_prob, index=j, detour_prob=config.detour_prob
+            env,
+            config.seed + j,
+            config.failure_prob,
+            index=j,
+            detour_prob=config.detour_prob,
+            explore_prob=config.explore_prob,
         )
         for j in range(lo, hi)
     ]

@@ -7,6 +7,10 @@ labelled by what the environment did. With ``detour_prob`` > 0, a successful dem
 sometimes picks up a reachable distractor before its next step (at most :data:`MAX_DETOURS`
 times; picking up drops what is carried) and replans from there: shortest plans alone never
 show what such an action does, and a planner exploits a transition model that has never seen it.
+With ``explore_prob`` > 0, a trajectory is sometimes an exploration trajectory instead: a random
+prefix of the plan, then random feasible actions (the first one off the plan) until it is as long
+as the plan, so it never holds more actions than the task needs (the longer-steps split stays
+honest) while showing what off-plan actions do, opened doors and swapped keys included.
 Every random choice derives from the seed.
 """
 
@@ -38,8 +42,38 @@ def detour_actions(env) -> list:
     return out
 
 
+def feasible_actions(env) -> list:
+    """Every action the oracle controller can execute here and that changes the state.
+
+    Pick-ups of objects next to a reachable cell; opening a door that is not open, next to a
+    reachable cell, closed or locked with its key carried. Sorted, without duplicates.
+    """
+    u = env.unwrapped
+    reached = flood(u)
+    carried = u.carrying
+    out = set()
+    for k, obj in enumerate(u.grid.grid):
+        if obj is None or obj.type == "wall":
+            continue
+        if not touches(reached, (k % u.width, k // u.width)):
+            continue
+        if obj.type == "door":
+            if obj.is_open:
+                continue
+            has_key = carried is not None and carried.type == "key" and carried.color == obj.color
+            if obj.is_locked and not has_key:
+                continue
+        out.add(describe(obj))
+    return sorted(out, key=str)
+
+
 def collect_trajectory(
-    env: BabyAIEnv, seed: int, failure_prob: float = 0.0, index: int = 0, detour_prob: float = 0.0
+    env: BabyAIEnv,
+    seed: int,
+    failure_prob: float = 0.0,
+    index: int = 0,
+    detour_prob: float = 0.0,
+    explore_prob: float = 0.0,
 ) -> Trajectory:
     """Reset ``env`` with ``seed`` and record one (possibly failure) demonstration."""
     u = env.unwrapped
@@ -49,7 +83,8 @@ def collect_trajectory(
     if not plan:
         raise ParlError(f"seed {seed}: the planner found no plan for {u.mission!r}")
     failure = bool(rng.random() < failure_prob)
-    todo = plan[: int(rng.integers(0, len(plan)))] if failure else plan
+    explore = not failure and bool(explore_prob) and bool(rng.random() < explore_prob)
+    todo = plan[: int(rng.integers(0, len(plan)))] if failure or explore else plan
     states = [u.last_obs.copy()]
     actions, feasible, low_obs, low_act, segments = [], [], [], [], [0]
 
@@ -65,7 +100,8 @@ def collect_trajectory(
 
     todo, detours, ok = list(todo), 0, True
     while todo and ok:
-        if not failure and detours < MAX_DETOURS and detour_prob and rng.random() < detour_prob:
+        detour_ok = not failure and not explore and detours < MAX_DETOURS and detour_prob
+        if detour_ok and rng.random() < detour_prob:
             options = detour_actions(u)
             if options:
                 detours += 1
@@ -73,7 +109,15 @@ def collect_trajectory(
                 todo = (shortest_plan(u) or []) if ok else []
                 continue
         ok = run(todo.pop(0))
-    if ok:
+    if ok and explore:
+        off_plan = plan[len(actions)]
+        while ok and len(actions) < len(plan):
+            options = [a for a in feasible_actions(u) if a != off_plan]
+            if not options:
+                break
+            ok = run(options[int(rng.integers(0, len(options)))])
+            off_plan = None
+    elif ok:
         if failure:
             options = {k: v for k, v in infeasible_actions(u).items() if v}
             kinds = sorted(options)
