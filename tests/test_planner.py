@@ -49,6 +49,7 @@ def test_rust_matches_the_reference_on_50_roots(kind, fixture_bundles) -> None:
             "max_batch": int(rng.choice([64, 256])),
             "accept_threshold": float(rng.choice([0.3, 0.6, 0.95])),
             "exhaustive": bool(i % 2),
+            "dedupe": bool(i % 3 == 0),
         }
         mask = None if masks is None else masks[i]
         ours = planner.plan(obs[i], goal, mask=mask, **settings)
@@ -60,6 +61,33 @@ def test_rust_matches_the_reference_on_50_roots(kind, fixture_bundles) -> None:
         assert ours.stats["transitions"] <= ref.transitions
         found += ours.found
     assert found > 25
+
+
+def test_dedupe_matches_the_reference_on_real_states_and_merges_nodes() -> None:
+    """On the trained default bundle many feasible pick-ups lead to the same abstract state, so
+    merged nodes occur; the Rust search and the reference still choose identical plans."""
+    from parl.envs.babyai import goal_action, make
+    from parl.models.default import default_bundle_path
+
+    path = default_bundle_path()
+    bundle = load_bundle(path)
+    planner, model = parl.load(path), OnnxModel(bundle)
+    env = make("key-door", min_plan_length=5)
+    merged = 0
+    for seed in range(6):
+        env.reset(seed=seed)
+        obs = env.unwrapped.last_obs.astype(np.float32)
+        goal = goal_action(env.unwrapped)
+        latent = model.encode(obs[None])[0]
+        for beam in (2, 8):
+            settings = {"beam_width": beam, "horizon": 8, "max_batch": 256}
+            settings.update(accept_threshold=0.99, exhaustive=False, dedupe=True)
+            ours = planner.plan(obs, goal, **settings)
+            ref = reference_for(bundle, model, latent, None, goal, **settings)
+            assert list(ours.indices) == ref.actions, (seed, beam)
+            np.testing.assert_allclose(ours.scores, ref.scores, atol=1e-5)
+            merged += ours.stats["duplicates"]
+    assert merged > 0
 
 
 def test_plan_batch_equals_plans_one_by_one(grid_bundle, object_bundle) -> None:

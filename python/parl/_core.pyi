@@ -13,6 +13,7 @@ class _Settings(TypedDict):
     max_batch: int
     accept_threshold: float
     exhaustive: bool
+    dedupe: bool
 
 def init_runtime(library: str) -> None:
     """Load ONNX Runtime from an absolute path to ``libonnxruntime.so*`` (once per process)."""

@@ -30,6 +30,8 @@ class SearchSettings:
     """Plans scoring at least this are accepted, shortest first."""
     exhaustive: bool = False
     """Expand to the horizon even when deeper search cannot change the result."""
+    dedupe: bool = False
+    """Drop beam nodes whose feasibility signature was already reached at least as well."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -38,6 +40,7 @@ class SearchSettings:
             "max_batch": int(self.max_batch),
             "accept_threshold": float(self.accept_threshold),
             "exhaustive": bool(self.exhaustive),
+            "dedupe": bool(self.dedupe),
         }
 
 

@@ -1,4 +1,5 @@
-"""``parl eval``: closed-loop success (``run``), feasibility F1 (``f1``), tables (``report``)."""
+"""``parl eval``: closed-loop success (``run``), feasibility F1 (``f1``), tables (``report``),
+search settings (``sweep``) and the causes of wrong choices (``diagnose``)."""
 
 from __future__ import annotations
 
@@ -50,6 +51,9 @@ def run_command(
     threshold: Annotated[float, typer.Option(help="accept threshold")] = 0.5,
     max_batch: Annotated[int, typer.Option(help="most pairs per model call")] = 256,
     threads: Annotated[int, typer.Option(help="inference threads")] = 1,
+    dedupe: Annotated[
+        bool, typer.Option(help="merge beam nodes with the same feasibility signature")
+    ] = False,
     reference: Annotated[
         bool, typer.Option(help="also run the numpy reference planner and compare plans")
     ] = False,
@@ -86,7 +90,11 @@ def run_command(
         raise InputError("give a bundle directory, or --oracle")
     else:
         search = SearchSettings(
-            beam_width=beam, horizon=horizon, max_batch=max_batch, accept_threshold=threshold
+            beam_width=beam,
+            horizon=horizon,
+            max_batch=max_batch,
+            accept_threshold=threshold,
+            dedupe=dedupe,
         )
         results = evaluate_bundle(
             bundle,
@@ -180,6 +188,10 @@ def sweep_command(
     thresholds: Annotated[str, typer.Option(help="accept thresholds, comma-separated")] = "0.5",
     tasks: Annotated[int, typer.Option(help="validation tasks per point")] = 50,
     seed: Annotated[int | None, typer.Option(help="first validation seed")] = None,
+    threads: Annotated[int, typer.Option(help="inference threads")] = 1,
+    dedupe: Annotated[
+        bool, typer.Option(help="merge beam nodes with the same feasibility signature")
+    ] = False,
     out: Annotated[Path | None, typer.Option(help="JSON file to append the rows to")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
@@ -194,6 +206,8 @@ def sweep_command(
         thresholds=_numbers(thresholds, float),
         num_tasks=tasks,
         seed=VALIDATION_SEED if seed is None else seed,
+        threads=threads,
+        dedupe=dedupe,
         progress=progress,
     )
     for r in rows:
@@ -203,3 +217,39 @@ def sweep_command(
         old = json.loads(out.read_text()) if out.is_file() else []
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(old + rows, indent=1))
+
+
+@eval_app.command("diagnose")
+def diagnose_command(
+    bundle: Annotated[Path, typer.Argument(help="a BabyAI bundle directory")],
+    setting: Annotated[str, typer.Option("--setting", "-s", help="the setting to diagnose")],
+    tasks: Annotated[int, typer.Option(help="validation tasks")] = 40,
+    seed: Annotated[int | None, typer.Option(help="first validation seed")] = None,
+    beam: Annotated[int, typer.Option(help="beam width")] = 16,
+    horizon: Annotated[int, typer.Option(help="most abstract actions per plan")] = 8,
+    threshold: Annotated[float, typer.Option(help="accept threshold")] = 0.5,
+    dedupe: Annotated[
+        bool, typer.Option(help="merge beam nodes with the same feasibility signature")
+    ] = False,
+    out: Annotated[Path | None, typer.Option(help="JSON file for every step's view")] = None,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """Classify the closed loop's wrong choices: search miss, or which model error."""
+    from parl.eval.diagnose import diagnose, diagnosis_markdown
+
+    result = diagnose(
+        bundle,
+        setting,
+        num_tasks=tasks,
+        seed=seed,
+        beam_width=beam,
+        horizon=horizon,
+        accept_threshold=threshold,
+        dedupe=dedupe,
+        progress=progress,
+    )
+    typer.echo(diagnosis_markdown(result))
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=1))
+        typer.echo(f"wrote {out}")

@@ -61,6 +61,8 @@ def success_table(results: list[dict[str, Any]]) -> str:
         t, ref = s["planning_time"], s["reference_time"]
         search = (
             f"beam {q['beam_width']}, horizon {q['horizon']}, threshold {q['accept_threshold']}"
+            + (", dedupe" if q.get("dedupe") else "")
+            + (f", {q['threads']} threads" if q.get("threads", 1) > 1 else "")
             if "beam_width" in q
             else r["source"]
         )

@@ -28,6 +28,7 @@ def sweep(
     num_tasks: int = 50,
     seed: int = VALIDATION_SEED,
     threads: int = 1,
+    dedupe: bool = False,
     progress: bool = True,
 ) -> list[dict[str, Any]]:
     """One row per (beam, horizon, threshold): success rate, failure kinds, planning ms."""
@@ -41,7 +42,9 @@ def sweep(
     planner = parl.load(bundle_dir, threads=threads)
     rows = []
     for beam, horizon, threshold in itertools.product(beams, horizons, thresholds):
-        search = SearchSettings(beam_width=beam, horizon=horizon, accept_threshold=threshold)
+        search = SearchSettings(
+            beam_width=beam, horizon=horizon, accept_threshold=threshold, dedupe=dedupe
+        )
         result = evaluate_setting(
             setting,
             BundleSource(planner, search),
@@ -56,6 +59,8 @@ def sweep(
                 "beam_width": beam,
                 "horizon": horizon,
                 "accept_threshold": threshold,
+                "dedupe": dedupe,
+                "threads": threads,
                 "tasks": s["tasks"],
                 "success_rate": s["success_rate"],
                 "failure_kinds": s["failure_kinds"],

@@ -7,7 +7,9 @@ candidate (if its score is above 0); the ``beam_width`` best unfinished children
 score, then pair order (parent's beam position, action index). The result: among finished plans
 scoring at least ``accept_threshold`` the shortest (then highest score), otherwise the highest
 score (then shortest); ties go to the first found. Unless ``exhaustive``, the search stops once no
-deeper plan can change that result.
+deeper plan can change that result. With ``dedupe``, a beam node whose feasibility signature (the
+scored actions above 0.5) was already reached at a score at least as high, by an earlier node in
+beam order or at a shallower depth, is dropped before its children and goal candidates are made.
 """
 
 from __future__ import annotations
@@ -37,6 +39,21 @@ def _chunked(fn: Batched, latents, actions, masks, max_batch: int) -> np.ndarray
     return np.concatenate(outs)
 
 
+def _duplicates(beam, pairs, feas, num_actions: int, closed: dict) -> list[bool]:
+    """Which beam nodes repeat a signature already reached at least as well; records new ones."""
+    signatures = np.zeros((len(beam), num_actions), bool)
+    for (b, a), f in zip(pairs, feas, strict=True):
+        signatures[b, a] = f > 0.5
+    out = []
+    for b, node in enumerate(beam):
+        key, score = signatures[b].tobytes(), node[0]
+        seen = closed.get(key)
+        out.append(seen is not None and seen >= score)
+        if not out[-1]:
+            closed[key] = score
+    return out
+
+
 def reference_plan(
     feasibility: Batched,
     transition: Batched,
@@ -51,11 +68,13 @@ def reference_plan(
     max_batch: int = 256,
     accept_threshold: float = 0.5,
     exhaustive: bool = False,
+    dedupe: bool = False,
 ) -> ReferenceResult:
     """Plan from one root latent; ``goal[i]`` says whether action ``i`` satisfies the goal."""
     num_actions = len(token_table)
     beam = [(np.float32(1.0), [], [], latent)]  # (score, actions, step scores, latent)
     finished: list[tuple[np.float32, list[int], list[float]]] = []
+    closed: dict[bytes, np.float32] = {}  # feasibility signature -> best score reached with
     evaluations = transitions = 0
     for depth in range(1, horizon + 1):
         allowed = [a for a in range(num_actions) if depth > 1 or a not in exclude]
@@ -71,11 +90,14 @@ def reference_plan(
         if not last:  # eager: every child rolled forward before pruning
             nexts = _chunked(transition, latents, actions, masks, max_batch)
             transitions += len(pairs)
+        duplicate = _duplicates(beam, pairs, feas, num_actions, closed) if dedupe else None
         children = []
         for p, (b, a) in enumerate(pairs):
             f = np.float32(feas[p])
             if np.isnan(f) or not 0.0 <= f <= 1.0:
                 raise ValueError(f"feasibility {f} for action {a} is not a probability")
+            if duplicate is not None and duplicate[b]:
+                continue
             score = min(beam[b][0], f)
             plan_actions, plan_scores = beam[b][1] + [a], beam[b][2] + [float(f)]
             if goal[a]:

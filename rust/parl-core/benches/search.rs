@@ -18,6 +18,7 @@ fn config() -> SearchConfig {
         max_batch: 256,
         accept_threshold: 0.5,
         exhaustive: true,
+        dedupe: false,
     }
 }
 

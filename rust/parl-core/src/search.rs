@@ -9,6 +9,7 @@
 //! the shortest). A sequence scoring 0 holds a certainly infeasible step and is no plan. Many roots can be searched together so that their model calls share batches.
 
 use std::cmp::Ordering;
+use std::collections::HashMap;
 use std::time::Instant;
 
 use crate::error::{Error, Result};
@@ -28,6 +29,11 @@ pub struct SearchConfig {
     /// Expand every depth up to the horizon even when no deeper plan can change the result
     /// (the result is the same either way; this only costs time).
     pub exhaustive: bool,
+    /// Merge beam nodes the model cannot tell apart: a node whose feasibility signature (which
+    /// actions score above 0.5) was already reached at a score at least as high is dropped
+    /// before its children are made. Many orders of feasible but irrelevant actions lead to the
+    /// same abstract state; without merging they fill the beam.
+    pub dedupe: bool,
 }
 
 impl Default for SearchConfig {
@@ -38,6 +44,7 @@ impl Default for SearchConfig {
             max_batch: 256,
             accept_threshold: 0.5,
             exhaustive: false,
+            dedupe: false,
         }
     }
 }
@@ -86,6 +93,8 @@ pub struct Stats {
     pub transitions: u64,
     /// Deepest depth expanded.
     pub depth: usize,
+    /// Beam nodes dropped as duplicates of an abstract state already reached (with `dedupe`).
+    pub duplicates: u64,
     /// Seconds inside model calls (this root's share of shared batches).
     pub model_seconds: f64,
     /// Wall seconds of the call that made the plan.
@@ -143,6 +152,8 @@ struct Search<'q> {
     beam_latents: Vec<f32>,
     root_actions: Vec<u32>,
     finished: Vec<u32>,
+    /// Feasibility signatures reached so far and the best score each was reached with.
+    closed: HashMap<Vec<u64>, f32>,
     done: bool,
     stats: Stats,
 }
@@ -168,9 +179,36 @@ impl<'q> Search<'q> {
             beam_latents: query.latent.to_vec(),
             root_actions,
             finished: Vec::new(),
+            closed: HashMap::new(),
             done: false,
             stats: Stats::default(),
         }
+    }
+
+    /// Which beam slots are duplicates, given the feasibility `feas` of this search's `pairs`
+    /// (grouped by slot, in beam order); records the new signatures.
+    fn duplicates(&mut self, pairs: &[PairRef], feas: &[f32], num_actions: usize) -> Vec<bool> {
+        let words = num_actions.div_ceil(64);
+        let mut signatures = vec![vec![0u64; words]; self.beam.len()];
+        for (p, f) in pairs.iter().zip(feas) {
+            if *f > 0.5 {
+                let a = p.action as usize;
+                signatures[p.slot as usize][a / 64] |= 1 << (a % 64);
+            }
+        }
+        let mut dup = vec![false; self.beam.len()];
+        for (slot, signature) in signatures.into_iter().enumerate() {
+            let score = self.beam_scores[slot];
+            match self.closed.get_mut(&signature) {
+                Some(best) if *best >= score => dup[slot] = true,
+                Some(best) => *best = score,
+                None => {
+                    self.closed.insert(signature, score);
+                }
+            }
+        }
+        self.stats.duplicates += dup.iter().filter(|d| **d).count() as u64;
+        dup
     }
 
     fn push(&mut self, node: Node) -> u32 {
@@ -303,6 +341,11 @@ pub fn plan_batch(
             let range = start_pair..start_pair + count;
             start_pair += count;
             s.stats.evaluations += count as u64;
+            let dup = if config.dedupe {
+                s.duplicates(&pairs[range.clone()], &feas[range.clone()], num_actions)
+            } else {
+                Vec::new()
+            };
             let mut open: Vec<(f32, usize)> = Vec::new();
             for p in range {
                 let (pair, f) = (pairs[p], feas[p]);
@@ -312,6 +355,9 @@ pub fn plan_batch(
                          probability in [0, 1]",
                         pair.action
                     )));
+                }
+                if dup.get(pair.slot as usize).copied().unwrap_or(false) {
+                    continue; // the same abstract state was reached before, at least as well
                 }
                 let score = s.beam_scores[pair.slot as usize].min(f);
                 if s.query.goal[pair.action as usize] {

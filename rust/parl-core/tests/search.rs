@@ -360,3 +360,52 @@ fn bad_settings_and_models_are_errors() {
         }
     }
 }
+
+#[test]
+fn dedupe_keeps_the_chain_that_distractors_crowd_out_of_the_beam() {
+    // Distractor pick-ups change nothing and outscore every key and door action, so a plain beam
+    // of 5 fills with distractor sequences and never reaches the chain's end; merging the nodes
+    // whose feasibility signature repeats one already reached frees the beam for the chain.
+    let schema = babyai_schema();
+    let model = KeyDoorChain {
+        doors: 2,
+        infeasible: 0.0,
+        distractor: 0.95,
+    };
+    let goal = ("open", &["green", "door"][..]);
+    let plain = run(&model, goal, &config(5, 8), &[]);
+    assert!(
+        !plain.found(),
+        "distractors should crowd the plain beam: {plain:?}"
+    );
+    assert_eq!(plain.stats.duplicates, 0);
+    let merged = SearchConfig {
+        dedupe: true,
+        ..config(5, 8)
+    };
+    let p = run(&model, goal, &merged, &[]);
+    assert_eq!(
+        words(&schema, &p),
+        [
+            "pick-up red key",
+            "open red door",
+            "pick-up green key",
+            "open green door"
+        ]
+    );
+    assert!(p.stats.duplicates > 0);
+    // Without duplicates to merge, dedupe changes nothing.
+    let clean = chain(3, 0.05);
+    let blue = ("open", &["blue", "door"][..]);
+    let a = run(&clean, blue, &config(4, 8), &[]);
+    let b = run(
+        &clean,
+        blue,
+        &SearchConfig {
+            dedupe: true,
+            ..config(4, 8)
+        },
+        &[],
+    );
+    assert_eq!(a.actions, b.actions);
+}

@@ -64,6 +64,7 @@ struct Settings {
     max_batch: usize,
     accept_threshold: f32,
     exhaustive: bool,
+    dedupe: bool,
 }
 
 impl From<Settings> for SearchConfig {
@@ -74,6 +75,7 @@ impl From<Settings> for SearchConfig {
             max_batch: s.max_batch,
             accept_threshold: s.accept_threshold,
             exhaustive: s.exhaustive,
+            dedupe: s.dedupe,
         }
     }
 }
@@ -98,6 +100,7 @@ fn plan_dict<'py>(
     s.set_item("evaluations", plan.stats.evaluations)?;
     s.set_item("transitions", plan.stats.transitions)?;
     s.set_item("depth", plan.stats.depth)?;
+    s.set_item("duplicates", plan.stats.duplicates)?;
     s.set_item("model_seconds", plan.stats.model_seconds + encode_seconds)?;
     s.set_item("encode_seconds", encode_seconds)?;
     s.set_item("total_seconds", plan.stats.total_seconds + encode_seconds)?;

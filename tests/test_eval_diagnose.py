@@ -1,0 +1,76 @@
+"""``parl eval diagnose``: wrong choices classified by the two plans' scores."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from parl.cli import app
+from parl.eval.diagnose import CAUSES, classify, sequence_scores
+
+runner = CliRunner()
+SEARCH_MISS, PREFERS_WRONG, UNDERRATES = CAUSES
+
+
+@pytest.fixture(scope="module")
+def babyai_bundle(tmp_path_factory) -> Path:
+    from parl.eval.random_bundle import make_random_bundle
+
+    return make_random_bundle(tmp_path_factory.mktemp("babyai") / "bundle")
+
+
+@pytest.mark.parametrize(
+    ("chosen", "accepted", "chosen_len", "true", "true_len", "cause"),
+    [
+        (0.3, False, 3, 0.95, 6, SEARCH_MISS),  # the true plan is accepted-grade, nothing accepted
+        (0.99, True, 8, 0.995, 6, SEARCH_MISS),  # both accepted; shortest-first wanted the true one
+        (0.99, True, 4, 0.995, 6, PREFERS_WRONG),  # a shorter wrong plan passes the threshold
+        (0.95, True, 6, 0.2, 6, PREFERS_WRONG),  # the true plan is rated infeasible
+        (0.1, False, 3, 0.6, 6, SEARCH_MISS),  # neither accepted, the true one scores higher
+        (0.6, False, 3, 0.1, 6, UNDERRATES),  # neither accepted, the chosen one scores higher
+    ],
+)
+def test_classify(chosen, accepted, chosen_len, true, true_len, cause) -> None:
+    assert classify(chosen, accepted, chosen_len, true, true_len, threshold=0.9) == cause
+
+
+def test_sequence_scores_reproduce_the_planner_s_own_step_scores(babyai_bundle: Path) -> None:
+    from parl.envs.babyai import goal_action, make
+    from parl.planner import Planner
+    from parl.planning.onnx_model import OnnxModel
+
+    planner = Planner(babyai_bundle)
+    model = OnnxModel(planner.bundle, threads=1)
+    env = make("key-door")
+    compared = 0
+    for seed in range(4):
+        env.reset(seed=seed)
+        obs = env.unwrapped.last_obs.astype(np.float32)
+        plan = planner.plan(obs, goal_action(env.unwrapped))
+        if plan.found:
+            got = sequence_scores(model, planner.schema, obs, plan.actions)
+            np.testing.assert_allclose(got, plan.scores, atol=1e-5)
+            compared += 1
+    assert compared >= 1
+
+
+def test_diagnose_cli_classifies_every_wrong_choice(tmp_path: Path, babyai_bundle: Path) -> None:
+    out = tmp_path / "diag.json"
+    args = ["eval", "diagnose", str(babyai_bundle), "-s", "key-door", "--tasks", "2"]
+    res = runner.invoke(app, [*args, "--beam", "4", "--out", str(out), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    result = json.loads(out.read_text())
+    rows = result["rows"]
+    assert result["steps"] == len(rows) > 0 and set(result["causes"]) == set(CAUSES)
+    wrong = [r for r in rows if not r["progress"]]
+    assert sum(result["causes"].values()) == result["wrong_choices"] == len(wrong)
+    assert all(r["cause"] in CAUSES for r in wrong)
+    assert all(r["cause"] is None for r in rows if r["progress"])
+    for r in rows:  # the true plan is the symbolic planner's, scored step by step
+        assert len(r["true_scores"]) == len(r["true_plan"]) > 0
+        assert all(0.0 <= s <= 1.0 for s in r["true_scores"])
+    assert "| search miss |" in res.output
