@@ -179,3 +179,20 @@ def test_import_works_from_another_directory(tmp_path) -> None:
         check=True,
     )
     assert out.stdout.strip() == "Planner"
+
+
+def test_reference_clamps_rounding_past_one_and_rejects_real_errors() -> None:
+    table = np.asarray([[1, 0], [2, 0]], np.int64)
+    goal = np.asarray([False, True])
+
+    def constant(value):
+        return lambda latents, actions, masks: np.full(len(latents), value, np.float32)
+
+    def same(latents, actions, masks):
+        return latents
+
+    plan = reference_plan(constant(1.0000001), same, table, np.zeros(3, np.float32), goal)
+    assert plan.actions == [1] and plan.scores == [1.0]
+    for bad in (np.nan, 1.01, -0.01):
+        with pytest.raises(ValueError, match="not a probability"):
+            reference_plan(constant(bad), same, table, np.zeros(3, np.float32), goal)

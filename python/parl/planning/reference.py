@@ -39,6 +39,20 @@ def _chunked(fn: Batched, latents, actions, masks, max_batch: int) -> np.ndarray
     return np.concatenate(outs)
 
 
+#: How far outside [0, 1] a feasibility may stray by float rounding; such values are clamped.
+ROUNDING = np.float32(1e-5)
+
+
+def _probabilities(feas: np.ndarray, pairs) -> np.ndarray:
+    """``feas`` as float32 clamped to [0, 1]; ValueError for NaN or a value further outside."""
+    feas = np.asarray(feas, np.float32)
+    bad = np.isnan(feas) | (feas < -ROUNDING) | (feas > 1 + ROUNDING)
+    if bad.any():
+        p = int(np.argmax(bad))
+        raise ValueError(f"feasibility {feas[p]} for action {pairs[p][1]} is not a probability")
+    return np.clip(feas, np.float32(0.0), np.float32(1.0))
+
+
 def _duplicates(beam, pairs, feas, num_actions: int, closed: dict) -> list[bool]:
     """Which beam nodes repeat a signature already reached at least as well; records new ones."""
     signatures = np.zeros((len(beam), num_actions), bool)
@@ -84,7 +98,7 @@ def reference_plan(
         latents = np.stack([beam[b][3] for b, _ in pairs]).astype(np.float32)
         actions = token_table[[a for _, a in pairs]]
         masks = None if mask is None else np.repeat(mask[None], len(pairs), axis=0)
-        feas = _chunked(feasibility, latents, actions, masks, max_batch)
+        feas = _probabilities(_chunked(feasibility, latents, actions, masks, max_batch), pairs)
         evaluations += len(pairs)
         last = depth == horizon
         if not last:  # eager: every child rolled forward before pruning
@@ -94,8 +108,6 @@ def reference_plan(
         children = []
         for p, (b, a) in enumerate(pairs):
             f = np.float32(feas[p])
-            if np.isnan(f) or not 0.0 <= f <= 1.0:
-                raise ValueError(f"feasibility {f} for action {a} is not a probability")
             if duplicate is not None and duplicate[b]:
                 continue
             score = min(beam[b][0], f)

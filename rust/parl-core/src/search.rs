@@ -132,6 +132,20 @@ impl Plan {
 
 const ROOT: u32 = u32::MAX;
 
+/// How far outside [0, 1] a feasibility may stray by float rounding (a fused sigmoid can return
+/// 1.0000001); such values are clamped, anything further is a model error.
+const ROUNDING: f32 = 1e-5;
+
+fn probability(f: f32, action: u32) -> Result<f32> {
+    if f.is_nan() || !(-ROUNDING..=1.0 + ROUNDING).contains(&f) {
+        return Err(Error::Model(format!(
+            "the feasibility model returned {f} for action {action}; expected a probability in \
+             [0, 1]"
+        )));
+    }
+    Ok(f.clamp(0.0, 1.0))
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Node {
     parent: u32,
@@ -325,7 +339,10 @@ pub fn plan_batch(
         if pairs.is_empty() {
             break;
         }
-        let feas = batcher.run(model, Kind::Feasibility, &pairs, &mut searches, token_table)?;
+        let mut feas = batcher.run(model, Kind::Feasibility, &pairs, &mut searches, token_table)?;
+        for (f, pair) in feas.iter_mut().zip(&pairs) {
+            *f = probability(*f, pair.action)?;
+        }
 
         // Score, collect finished candidates, keep the best unfinished children.
         let mut survivors = Vec::new();
@@ -349,13 +366,6 @@ pub fn plan_batch(
             let mut open: Vec<(f32, usize)> = Vec::new();
             for p in range {
                 let (pair, f) = (pairs[p], feas[p]);
-                if f.is_nan() || !(0.0..=1.0).contains(&f) {
-                    return Err(Error::Model(format!(
-                        "the feasibility model returned {f} for action {}; expected a \
-                         probability in [0, 1]",
-                        pair.action
-                    )));
-                }
                 if dup.get(pair.slot as usize).copied().unwrap_or(false) {
                     continue; // the same abstract state was reached before, at least as well
                 }

@@ -359,6 +359,10 @@ fn bad_settings_and_models_are_errors() {
             other => panic!("expected a model error for {value}, got {other:?}"),
         }
     }
+    // Float rounding just past 1 (a fused sigmoid) is clamped, not an error.
+    let model = Constant { value: 1.000_000_1 };
+    let p = plan(&model, t, &config(4, 4), Query { latent: &one, ..q }).unwrap();
+    assert!(p.found() && p.scores.iter().all(|&s| s == 1.0), "{p:?}");
 }
 
 #[test]
