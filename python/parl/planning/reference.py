@@ -10,6 +10,8 @@ score (then shortest); ties go to the first found. Unless ``exhaustive``, the se
 deeper plan can change that result. With ``dedupe``, a beam node whose feasibility signature (the
 scored actions above 0.5) was already reached at a score at least as high, by an earlier node in
 beam order or at a shallower depth, is dropped before its children and goal candidates are made.
+Feasibilities within :data:`ROUNDING` outside [0, 1] are clamped; NaN or anything further is an
+error.
 """
 
 from __future__ import annotations

@@ -7,6 +7,9 @@
 //! action index). The result is the best finished plan: among those scoring at least
 //! `accept_threshold` the shortest (then the highest score), otherwise the highest score (then
 //! the shortest). A sequence scoring 0 holds a certainly infeasible step and is no plan. Many roots can be searched together so that their model calls share batches.
+//! With `dedupe`, beam nodes whose feasibility signature repeats one already reached at least as
+//! well are merged away. Feasibilities within `ROUNDING` outside [0, 1] are clamped; NaN or
+//! anything further is a model error.
 
 use std::cmp::Ordering;
 use std::collections::HashMap;
