@@ -18,6 +18,10 @@ eval_app = typer.Typer(
 
 RESULTS = Path("results/babyai")
 
+DedupeOption = Annotated[
+    bool, typer.Option(help="merge beam nodes with the same feasibility signature")
+]
+
 
 def _print_summary(name: str, s: dict) -> None:
     t, ref = s["planning_time"], s["reference_time"]
@@ -51,9 +55,7 @@ def run_command(
     threshold: Annotated[float, typer.Option(help="accept threshold")] = 0.5,
     max_batch: Annotated[int, typer.Option(help="most pairs per model call")] = 256,
     threads: Annotated[int, typer.Option(help="inference threads")] = 1,
-    dedupe: Annotated[
-        bool, typer.Option(help="merge beam nodes with the same feasibility signature")
-    ] = False,
+    dedupe: DedupeOption = False,
     reference: Annotated[
         bool, typer.Option(help="also run the numpy reference planner and compare plans")
     ] = False,
@@ -189,9 +191,7 @@ def sweep_command(
     tasks: Annotated[int, typer.Option(help="validation tasks per point")] = 50,
     seed: Annotated[int | None, typer.Option(help="first validation seed")] = None,
     threads: Annotated[int, typer.Option(help="inference threads")] = 1,
-    dedupe: Annotated[
-        bool, typer.Option(help="merge beam nodes with the same feasibility signature")
-    ] = False,
+    dedupe: DedupeOption = False,
     out: Annotated[Path | None, typer.Option(help="JSON file to append the rows to")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
@@ -228,9 +228,7 @@ def diagnose_command(
     beam: Annotated[int, typer.Option(help="beam width")] = 16,
     horizon: Annotated[int, typer.Option(help="most abstract actions per plan")] = 8,
     threshold: Annotated[float, typer.Option(help="accept threshold")] = 0.5,
-    dedupe: Annotated[
-        bool, typer.Option(help="merge beam nodes with the same feasibility signature")
-    ] = False,
+    dedupe: DedupeOption = False,
     out: Annotated[Path | None, typer.Option(help="JSON file for every step's view")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
