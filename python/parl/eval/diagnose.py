@@ -45,10 +45,6 @@ class StepView:
     true_scores: list[float]
     cause: str | None
 
-    @property
-    def true_score(self) -> float:
-        return min(self.true_scores) if self.true_scores else 0.0
-
 
 def classify(
     chosen_score: float,
