@@ -169,3 +169,17 @@ def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys):
     obs0, _ = env.reset(seed=5)
     plan = parl.load(out).plan(obs0, env.unwrapped.mission)
     assert plan.stats is not None
+
+
+def test_per_pair_graph_folds_the_key_projection_exactly():
+    """The exported per-pair logits equal projecting every cell first, with and without keys."""
+    torch.manual_seed(0)
+    for keys in (False, True):
+        model = GridModel(replace(CFG, feasibility_keys=keys)).eval()
+        with torch.no_grad():
+            z = model.encoder(torch.as_tensor(observations(n=4)))
+            actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:4]))
+            folded = model.feasibility.logits(z, actions)
+            projected = model.feasibility.head(model.feasibility.project(z), actions)
+        torch.testing.assert_close(folded, projected, rtol=0, atol=1e-5)
+        assert float(folded.std()) > 0

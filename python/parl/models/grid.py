@@ -184,8 +184,9 @@ class GridFeasibility(nn.Module):
     """``f``: latent ``[B, H, W, C]``, action -> feasibility probability ``[B]``.
 
     Per cell, ``heads`` keys ``k_h = W_h z_cell`` (a 1x1 convolution, action-independent; with
-    ``feasibility_keys = False`` the latent cell itself, so that a pair costs a few thousand
-    multiply-adds: the encoder and transition do the per-state work once) are
+    ``feasibility_keys = False`` the latent cell itself; either way the exported per-pair graph
+    costs a few thousand multiply-adds, see :meth:`logits`: the encoder and transition do the
+    per-state work once) are
     modulated feature-wise by the action, FiLM-style (``gamma_h(a) * k_h + beta_h(a)``, summed
     over features: a per-head match score of the cell for the action); the scores are max-pooled
     over cells ("some cell is the named object, and can be acted on") and a two-layer MLP of the
@@ -249,7 +250,22 @@ class GridFeasibility(nn.Module):
         return self.mlp(torch.cat([pooled + beta, e], dim=-1)).squeeze(-1)
 
     def logits(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.head(self.project(latent), action)
+        """Logits ``[B]`` of one action per latent (the exported per-pair graph).
+
+        Equal to ``head(project(latent), action)``, but with per-pair keys the projection is
+        folded into the action's side: ``(W z + b) . gamma = z . (W^T gamma) + b . gamma``, so a
+        pair costs what it costs without keys (one ``C``-wide match per head and cell) instead of
+        projecting all 169 cells for every pair.
+        """
+        if isinstance(self.keys, nn.Identity):
+            return self.head(latent.flatten(1, 2), action)
+        e, gamma, beta = self._condition(action)
+        weight = self.keys.weight.view(self.heads, self.width, -1)  # [heads, width, C]
+        folded = torch.einsum("bhw,hwc->bhc", gamma, weight)
+        offset = (gamma * self.keys.bias.view(self.heads, self.width)).sum(-1)  # [B, heads]
+        scores = torch.bmm(latent.flatten(1, 2), folded.transpose(1, 2))  # [B, cells, heads]
+        pooled = scores.amax(dim=1) + offset + beta
+        return self.mlp(torch.cat([pooled, e], dim=1)).squeeze(1)
 
     def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(self.logits(latent, action))
