@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from parl.errors import ParlError
+from parl.errors import InputError, ParlError
 
 app = typer.Typer(help="Demonstration datasets: collect them, inspect them.", no_args_is_help=True)
 
@@ -115,6 +115,54 @@ def collect(
                 options[key] = value
         config = CollectConfig(
             setting, num, seed, failure_prob, shard_size, options, detour_prob, explore_prob
+        )
+        elapsed = _run_collection(out, config, workers, quiet)
+    except ParlError as exc:
+        _fail(exc)
+        return
+    typer.echo(f"collected {out} in {elapsed:.1f} s")
+
+
+@app.command("collect-onpolicy")
+def collect_onpolicy(
+    bundle: Annotated[Path, typer.Argument(help="bundle whose planner acts")],
+    setting: Annotated[str, typer.Argument(help="key-door, all-objects or two-corridors")],
+    out: Annotated[Path, typer.Argument(help="dataset directory (resumed if it exists)")],
+    num: Annotated[int, typer.Option("--num", "-n", help="number of episodes")] = 1000,
+    workers: Annotated[int, typer.Option("--workers", "-w")] = 2,
+    seed: Annotated[int, typer.Option(help="episode j uses seed + j")] = 500_000,
+    split: Annotated[
+        str | None, typer.Option(help="paper split as SPLIT/PART, e.g. longer-steps/train")
+    ] = None,
+    beam: Annotated[int, typer.Option(help="beam width of the acting planner")] = 16,
+    horizon: Annotated[int, typer.Option()] = 8,
+    threshold: Annotated[float, typer.Option(help="goal acceptance threshold")] = 0.9,
+    dedupe: Annotated[bool, typer.Option(help="merge beam nodes (see parl eval)")] = False,
+    shard_size: Annotated[int, typer.Option(help="episodes per shard")] = 500,
+    quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
+) -> None:
+    """Record the closed loop of a bundle's planner on training tasks (on-policy data)."""
+    from parl.data.onpolicy import OnPolicyCollectConfig
+    from parl.envs.babyai import split_options
+
+    try:
+        options: dict = {}
+        if split:
+            name, _, part = split.partition("/")
+            if part == "test":
+                raise InputError("on-policy data comes from training tasks, not a test split")
+            options.update(split_options(name, part))
+        config = OnPolicyCollectConfig(
+            setting,
+            num,
+            str(bundle),
+            seed,
+            shard_size,
+            options,
+            beam,
+            horizon,
+            threshold,
+            dedupe,
         )
         elapsed = _run_collection(out, config, workers, quiet)
     except ParlError as exc:

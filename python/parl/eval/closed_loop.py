@@ -102,12 +102,14 @@ def run_episode(
     source: PlanSource,
     *,
     max_actions: int = MAX_ABSTRACT_ACTIONS,
+    max_feasible: int | None = None,
     on_step: Callable[[Step, Proposal], None] | None = None,
 ) -> Episode:
     """Reset ``env`` (a PARL BabyAI env, possibly wrapped) with ``seed`` and run the loop.
 
     ``on_step`` is called after each plan, before its first action is executed (the demo uses it
-    to caption frames).
+    to caption frames). With ``max_feasible`` the episode ends (``"action limit"``) once that
+    many actions were executed successfully (on-policy data collection caps episodes this way).
     """
     from parl.envs.babyai import execute, goal_action
     from parl.language import goal_from_sentence
@@ -160,6 +162,9 @@ def run_episode(
             exclude = [] if result.success else [action]
         if result.truncated or episode.steps >= u.max_steps:
             episode.end = "step limit"
+            break
+        if max_feasible is not None and sum(s.feasible for s in episode.trace) >= max_feasible:
+            episode.end = "action limit"
             break
     episode.failure = failure_kind(episode)
     return episode

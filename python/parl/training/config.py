@@ -22,6 +22,8 @@ class TrainConfig:
 
     name: str = "run"  # run name; checkpoints go to ``out_dir``
     dataset: str = ""  # dataset directory (``parl data collect``), relative to the repo root
+    extra_datasets: list[str] = field(default_factory=list)  # trained on too (e.g. on-policy)
+    init_checkpoint: str = ""  # start from these weights (same architecture): fine-tuning
     out_dir: str = ""  # where checkpoints go; default ``runs/<name>``
     seed: int = 0  # seeds the model init, the train/validation split and every batch
     val_fraction: float = 0.05  # share of trajectories held out for validation

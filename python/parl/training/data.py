@@ -142,6 +142,27 @@ def load_trajectories(
     )
 
 
+def concat(parts: list[Trajectories]) -> Trajectories:
+    """One :class:`Trajectories` of several loaded under the same schema, in order."""
+    first = parts[0]
+    if any(p.schema != first.schema for p in parts):
+        raise DatasetError("datasets trained on together must share one action schema")
+    s_shift = np.cumsum([0] + [len(p.states) for p in parts[:-1]])
+    a_shift = np.cumsum([0] + [len(p.actions) for p in parts[:-1]])
+    return Trajectories(
+        schema=first.schema,
+        states=np.concatenate([p.states for p in parts]),
+        labels=np.concatenate([p.labels for p in parts]),
+        reach=np.concatenate([p.reach for p in parts]),
+        actions=np.concatenate([p.actions for p in parts]),
+        action_index=np.concatenate([p.action_index for p in parts]),
+        feasible=np.concatenate([p.feasible for p in parts]),
+        s0=np.concatenate([p.s0 + k for p, k in zip(parts, s_shift, strict=True)]),
+        a0=np.concatenate([p.a0 + k for p, k in zip(parts, a_shift, strict=True)]),
+        n=np.concatenate([p.n for p in parts]),
+    )
+
+
 def allowed_actions(schema: ActionSchema, withhold: list[str]) -> np.ndarray:
     """Indices of the schema actions that name no withheld concept combination ("red key").
 

@@ -47,6 +47,7 @@ from parl.training.data import (
     Trajectories,
     allowed_actions,
     check_vocabulary,
+    concat,
     dataset_hash,
     load_trajectories,
     make_batch,
@@ -247,6 +248,9 @@ def train_model(
     t0 = time.perf_counter()
     data = load_trajectories(cfg.dataset, limit=cfg.max_trajectories)
     check_vocabulary(data.schema, cfg.vocabulary, cfg.dataset)
+    extras = [_extra_info(path, data.schema) for path in cfg.extra_datasets]
+    if extras:
+        data = concat([data, *(part for part, _ in extras)])
     train_rows, val_rows = split(len(data), cfg.val_fraction, cfg.seed)
     data_info: dict[str, Any] = {
         "path": str(cfg.dataset),
@@ -265,6 +269,8 @@ def train_model(
     except Exception:  # noqa: BLE001 - a shard file has no meta; the hash still identifies it
         pass
 
+    if extras:
+        data_info["extra_datasets"] = [info for _, info in extras]
     withhold = data_info.get("collection", {}).get("options", {}).get("withhold", [])
     choices = allowed_actions(data.schema, list(withhold))
 
@@ -283,6 +289,17 @@ def train_model(
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: lr_factor(s, warmup, total, cfg.min_lr_ratio)
     )
+
+    if cfg.init_checkpoint:  # fine-tuning: weights only, a fresh optimiser and schedule
+        init = load_checkpoint(cfg.init_checkpoint)
+        if init["model_config"] != mcfg.to_json():
+            raise CheckpointError(
+                f"{cfg.init_checkpoint} is from another architecture: expected {mcfg.to_json()},"
+                f" found {init['model_config']}"
+            )
+        check_vocabulary(data.schema, init["schema"]["vocabulary"], cfg.dataset)
+        check_state_dict(model, init["model"], cfg.init_checkpoint)
+        model.load_state_dict(init["model"])
 
     # --- resume from the last checkpoint of this run
     start_epoch, history, best, elapsed = 0, [], -1.0, 0.0
@@ -367,6 +384,24 @@ def train_model(
         if world > 1:
             dist.barrier()
     return model, last
+
+
+def _extra_info(path: str, schema: Any) -> tuple[Any, dict[str, Any]]:
+    """An extra dataset loaded under the main one's schema, and what the manifest records of it."""
+    from parl.data.dataset import Dataset
+
+    part = load_trajectories(path, schema=schema)
+    with Dataset(path) as ds:
+        collection = ds.config
+    info = {
+        "path": str(path),
+        "hash": dataset_hash(path),
+        "trajectories": len(part),
+        "abstract_actions": int(len(part.actions)),
+        "infeasible_actions": int((~part.feasible).sum()),
+        "collection": collection,
+    }
+    return part, info
 
 
 def main(argv: list[str] | None = None) -> None:
