@@ -292,7 +292,7 @@ def train_model(
 
     if cfg.init_checkpoint:  # fine-tuning: weights only, a fresh optimiser and schedule
         init = load_checkpoint(cfg.init_checkpoint)
-        if init["model_config"] != mcfg.to_json():
+        if _architecture(init["model_config"]) != mcfg.to_json():
             raise CheckpointError(
                 f"{cfg.init_checkpoint} is from another architecture: expected {mcfg.to_json()},"
                 f" found {init['model_config']}"
@@ -384,6 +384,14 @@ def train_model(
         if world > 1:
             dist.barrier()
     return model, last
+
+
+def _architecture(recorded: dict[str, Any]) -> dict[str, Any] | None:
+    """A checkpoint's model config with defaults for fields added since it was written."""
+    try:
+        return GridModelConfig(**recorded).to_json()
+    except (TypeError, ValueError):
+        return None
 
 
 def _extra_info(path: str, schema: Any) -> tuple[Any, dict[str, Any]]:
