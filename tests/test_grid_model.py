@@ -183,3 +183,25 @@ def test_per_pair_graph_folds_the_key_projection_exactly():
             projected = model.feasibility.head(model.feasibility.project(z), actions)
         torch.testing.assert_close(folded, projected, rtol=0, atol=1e-5)
         assert float(folded.std()) > 0
+
+
+def test_content_channels_are_the_cells_own_and_gate_the_shared_flood():
+    """With content channels phi's first k channels see only their own cell, and phi and T
+    flood through one gate module reading them."""
+    torch.manual_seed(0)
+    model = GridModel(replace(CFG, content_channels=3)).eval()
+    assert model.transition.flood is model.encoder.flood
+    assert model.encoder.flood.gates.in_channels == 3
+    obs = torch.as_tensor(observations(n=1))
+    other = obs.clone()
+    other[0, 6, 6, 1] = (other[0, 6, 6, 1] + 1) % 6
+    with torch.no_grad():
+        a, b = model.encoder(obs), model.encoder(other)
+        moved = (a - b).abs()
+        assert float(moved[0, 6, 6, :3].sum()) > 0  # the changed cell's content
+        assert float(moved[..., :3].sum()) == float(moved[0, 6, 6, :3].sum())  # no other's
+        assert float(moved[0, 6, 8, 3:-2].sum()) > 0  # context channels do see it
+        actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:1]))
+        assert model.transition(a, actions).shape == a.shape
+    with pytest.raises(ValueError, match="content_channels"):
+        GridModelConfig(channels=8, content_channels=7)

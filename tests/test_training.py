@@ -206,3 +206,12 @@ def test_withheld_combinations_are_never_labelled():
     allowed = allowed_actions(schema, ["red key"])
     left_out = sorted(set(range(len(schema.actions))) - set(allowed.tolist()))
     assert [str(schema.actions[i]) for i in left_out] == ["(pick-up red key)"]
+
+
+def test_a_content_channel_model_trains_and_exports(tiny_dataset, tmp_path):
+    cfg = tiny_config(tiny_dataset, tmp_path / "content", epochs=1, content_channels=3)
+    last = train(cfg)
+    assert load_checkpoint(last)["model_config"]["content_channels"] == 3
+    bundle = export_checkpoint(last, tmp_path / "bundle")
+    manifest = json.loads((bundle / "manifest.json").read_text())
+    assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4

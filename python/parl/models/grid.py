@@ -48,6 +48,7 @@ class GridModelConfig:
     word_dim: int = 32  # word embedding size
     mlp_hidden: int = 64  # hidden units of the feasibility MLP
     flood_steps: int = 40  # propagation steps of the reachability channel (0 = none)
+    content_channels: int = 0  # latent channels that are the cell's own embedding (0 = none)
     grid: tuple[int, int] = (13, 13)  # observation height and width
     obs_channels: int = 5  # observation channels
 
@@ -57,6 +58,8 @@ class GridModelConfig:
         object.__setattr__(self, "grid", tuple(self.grid))
         if len(self.transition_dilations) != self.max_tokens:
             raise ValueError("transition_dilations needs one entry per action word (K)")
+        if not 0 <= self.content_channels <= self.channels - 2:
+            raise ValueError("content_channels must leave room for the 2 flood channels")
 
     @property
     def latent_shape(self) -> tuple[int, int, int]:
@@ -98,7 +101,7 @@ class Flood(nn.Module):
     def __init__(self, channels: int, steps: int) -> None:
         super().__init__()
         self.steps = steps
-        self.gates = nn.Conv2d(channels, 2, 1)
+        self.gates = nn.Conv2d(channels, 2, 1)  # reads ``channels`` features per cell
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         gates = torch.sigmoid(self.gates(h))
@@ -119,15 +122,22 @@ def with_flood(
 
 
 class GridEncoder(nn.Module):
-    """``phi``: observation float32 ``[B, 13, 13, 5]`` -> latent ``[B, 13, 13, C]``."""
+    """``phi``: observation float32 ``[B, 13, 13, 5]`` -> latent ``[B, 13, 13, C]``.
+
+    With ``content_channels = k > 0`` the first ``k`` latent channels are the cell's own
+    embedding, unmixed with its context, and the flood gates read only them: passability is then
+    a function of what a cell holds, which the transition can reproduce anywhere (an opened door
+    is passable wherever it is), not of where the cell lies in the training scenes.
+    """
 
     def __init__(self, cfg: GridModelConfig) -> None:
         super().__init__()
-        c = cfg.channels
+        c, self.content = cfg.channels, cfg.content_channels
         self.tables = nn.ModuleList(nn.Embedding(n, c) for n in CHANNEL_SIZES[: cfg.obs_channels])
         self.blocks = nn.Sequential(*(ResBlock(c, d) for d in cfg.encoder_dilations))
         self.out = nn.Conv2d(c, c, 1)
-        self.flood = Flood(c, cfg.flood_steps) if cfg.flood_steps else None
+        gate_inputs = self.content or c
+        self.flood = Flood(gate_inputs, cfg.flood_steps) if cfg.flood_steps else None
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         idx = observation.long()
@@ -136,7 +146,11 @@ class GridEncoder(nn.Module):
             for i, table in enumerate(self.tables)
         )
         x = x.permute(0, 3, 1, 2)
-        return with_flood(x + self.out(torch.relu(self.blocks(x))), self.flood, gates_from=x)
+        h = x + self.out(torch.relu(self.blocks(x)))
+        if self.content:
+            k = self.content
+            return with_flood(torch.cat([x[:, :k], h[:, k:]], 1), self.flood, x[:, :k])
+        return with_flood(h, self.flood, gates_from=x)
 
 
 class ActionWords(nn.Module):
@@ -158,18 +172,23 @@ class GridTransition(nn.Module):
 
     Block ``i``: ``x + conv1x1(relu(FiLM_i(conv3x3_d(relu(x)))))``; the two reachability
     channels are then flooded afresh from the new features (an opened door lets the flood through).
+    With content channels the flood is the encoder's own (shared gates), reading the predicted
+    content channels, which the latent loss ties to ``phi``'s embedding of the next state.
     """
 
-    def __init__(self, cfg: GridModelConfig) -> None:
+    def __init__(self, cfg: GridModelConfig, flood: Flood | None = None) -> None:
         super().__init__()
-        c = cfg.channels
+        c, self.content = cfg.channels, cfg.content_channels
         self.words = ActionWords(cfg)
         self.a = nn.ModuleList(
             nn.Conv2d(c, c, 3, padding=d, dilation=d) for d in cfg.transition_dilations
         )
         self.film = nn.ModuleList(nn.Linear(2 * cfg.word_dim, 2 * c) for _ in self.a)
         self.b = nn.ModuleList(nn.Conv2d(c, c, 1) for _ in self.a)
-        self.flood = Flood(c, cfg.flood_steps) if cfg.flood_steps else None
+        if self.content:
+            self.flood = flood
+        else:
+            self.flood = Flood(c, cfg.flood_steps) if cfg.flood_steps else None
 
     def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         words = self.words(action)
@@ -177,7 +196,7 @@ class GridTransition(nn.Module):
         for i, (a, film, b) in enumerate(zip(self.a, self.film, self.b, strict=True)):
             gamma, beta = film(words[:, i])[:, :, None, None].chunk(2, dim=1)
             x = x + b(torch.relu(a(torch.relu(x)) * (1 + gamma) + beta))
-        return with_flood(x, self.flood)
+        return with_flood(x, self.flood, x[:, : self.content] if self.content else None)
 
 
 class GridFeasibility(nn.Module):
@@ -278,7 +297,7 @@ class GridModel(nn.Module):
         super().__init__()
         self.cfg = cfg or GridModelConfig()
         self.encoder = GridEncoder(self.cfg)
-        self.transition = GridTransition(self.cfg)
+        self.transition = GridTransition(self.cfg, flood=self.encoder.flood)
         self.feasibility = GridFeasibility(self.cfg)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:

@@ -55,6 +55,7 @@ class TrainConfig:
     dense_weight: float = 1.0  # weight of the feasibility loss on the extra actions
     reach_weight: float = 0.0  # BCE of the latent's 2 flood channels vs true reachability
     flood_steps: int = 40  # propagation steps of the model's reachability channels (0 = none)
+    content_channels: int = 0  # latent channels holding each cell's own embedding (flood gates)
     # machine
     threads: int = 2  # torch intra-op threads per process
     progress: bool = True  # show a tqdm progress bar

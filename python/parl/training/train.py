@@ -214,6 +214,7 @@ def model_config(cfg: TrainConfig, vocab_size: int, max_tokens: int) -> GridMode
         word_dim=cfg.word_dim,
         mlp_hidden=cfg.mlp_hidden,
         flood_steps=cfg.flood_steps,
+        content_channels=cfg.content_channels,
     )
 
 
@@ -305,7 +306,7 @@ def train_model(
     start_epoch, history, best, elapsed = 0, [], -1.0, 0.0
     if resume and last.exists():
         ckpt = load_checkpoint(last)
-        if ckpt["model_config"] != mcfg.to_json():
+        if _architecture(ckpt["model_config"]) != mcfg.to_json():
             raise CheckpointError(
                 f"{last} is from another architecture: expected {mcfg.to_json()},"
                 f" found {ckpt['model_config']}"
