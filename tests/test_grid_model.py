@@ -205,3 +205,17 @@ def test_content_channels_are_the_cells_own_and_gate_the_shared_flood():
         assert model.transition(a, actions).shape == a.shape
     with pytest.raises(ValueError, match="content_channels"):
         GridModelConfig(channels=8, content_channels=7)
+
+
+def test_a_content_transition_keeps_the_context_and_floods_from_the_new_content():
+    torch.manual_seed(0)
+    model = GridModel(replace(CFG, content_channels=3, content_transition=True)).eval()
+    obs = torch.as_tensor(observations(n=2))
+    actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:2]))
+    with torch.no_grad():
+        z = model.encoder(obs)
+        nxt = model.transition(z, actions)
+    torch.testing.assert_close(nxt[..., 3:-2], z[..., 3:-2], rtol=0, atol=0)  # context kept
+    assert float((nxt[..., :3] - z[..., :3]).abs().sum()) > 0  # content rewritten
+    with pytest.raises(ValueError, match="content_transition"):
+        GridModelConfig(channels=8, content_transition=True)

@@ -209,7 +209,9 @@ def test_withheld_combinations_are_never_labelled():
 
 
 def test_a_content_channel_model_trains_and_exports(tiny_dataset, tmp_path):
-    cfg = tiny_config(tiny_dataset, tmp_path / "content", epochs=1, content_channels=3)
+    cfg = tiny_config(
+        tiny_dataset, tmp_path / "content", epochs=1, content_channels=3, content_transition=True
+    )
     last = train(cfg)
     assert load_checkpoint(last)["model_config"]["content_channels"] == 3
     bundle = export_checkpoint(last, tmp_path / "bundle")

@@ -49,6 +49,7 @@ class GridModelConfig:
     mlp_hidden: int = 64  # hidden units of the feasibility MLP
     flood_steps: int = 40  # propagation steps of the reachability channel (0 = none)
     content_channels: int = 0  # latent channels that are the cell's own embedding (0 = none)
+    content_transition: bool = False  # T rewrites only the content from content and reach
     grid: tuple[int, int] = (13, 13)  # observation height and width
     obs_channels: int = 5  # observation channels
 
@@ -60,6 +61,8 @@ class GridModelConfig:
             raise ValueError("transition_dilations needs one entry per action word (K)")
         if not 0 <= self.content_channels <= self.channels - 2:
             raise ValueError("content_channels must leave room for the 2 flood channels")
+        if self.content_transition and not (self.content_channels and self.flood_steps):
+            raise ValueError("content_transition needs content_channels and the flood")
 
     @property
     def latent_shape(self) -> tuple[int, int, int]:
@@ -173,18 +176,24 @@ class GridTransition(nn.Module):
     Block ``i``: ``x + conv1x1(relu(FiLM_i(conv3x3_d(relu(x)))))``; the two reachability
     channels are then flooded afresh from the new features (an opened door lets the flood through).
     With content channels the flood is the encoder's own (shared gates), reading the predicted
-    content channels, which the latent loss ties to ``phi``'s embedding of the next state.
+    content channels, which the latent loss ties to ``phi``'s embedding of the next state. With
+    ``content_transition`` the blocks read only the content and the two reach channels and
+    rewrite only the content (``y + conv1x1(relu(FiLM(conv3x3_d([y, reach]))))``); the context
+    channels pass through. An edit then depends on what the cells around hold, not on where
+    they lie in the training scenes (a door between two corridor rooms opens like one off the hall).
     """
 
     def __init__(self, cfg: GridModelConfig, flood: Flood | None = None) -> None:
         super().__init__()
         c, self.content = cfg.channels, cfg.content_channels
+        self.content_only = cfg.content_transition
+        inputs, outputs = (self.content + 2, self.content) if self.content_only else (c, c)
         self.words = ActionWords(cfg)
         self.a = nn.ModuleList(
-            nn.Conv2d(c, c, 3, padding=d, dilation=d) for d in cfg.transition_dilations
+            nn.Conv2d(inputs, c, 3, padding=d, dilation=d) for d in cfg.transition_dilations
         )
         self.film = nn.ModuleList(nn.Linear(2 * cfg.word_dim, 2 * c) for _ in self.a)
-        self.b = nn.ModuleList(nn.Conv2d(c, c, 1) for _ in self.a)
+        self.b = nn.ModuleList(nn.Conv2d(c, outputs, 1) for _ in self.a)
         if self.content:
             self.flood = flood
         else:
@@ -193,6 +202,14 @@ class GridTransition(nn.Module):
     def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         words = self.words(action)
         x = latent.permute(0, 3, 1, 2)
+        if self.content_only:
+            k = self.content
+            y, reach = x[:, :k], x[:, -2:]
+            for i, (a, film, b) in enumerate(zip(self.a, self.film, self.b, strict=True)):
+                gamma, beta = film(words[:, i])[:, :, None, None].chunk(2, dim=1)
+                h = a(torch.relu(torch.cat([y, reach], 1)))
+                y = y + b(torch.relu(h * (1 + gamma) + beta))
+            return with_flood(torch.cat([y, x[:, k:]], 1), self.flood, y)
         for i, (a, film, b) in enumerate(zip(self.a, self.film, self.b, strict=True)):
             gamma, beta = film(words[:, i])[:, :, None, None].chunk(2, dim=1)
             x = x + b(torch.relu(a(torch.relu(x)) * (1 + gamma) + beta))

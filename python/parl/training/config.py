@@ -56,6 +56,7 @@ class TrainConfig:
     reach_weight: float = 0.0  # BCE of the latent's 2 flood channels vs true reachability
     flood_steps: int = 40  # propagation steps of the model's reachability channels (0 = none)
     content_channels: int = 0  # latent channels holding each cell's own embedding (flood gates)
+    content_transition: bool = False  # the transition rewrites only the content channels
     # machine
     threads: int = 2  # torch intra-op threads per process
     progress: bool = True  # show a tqdm progress bar

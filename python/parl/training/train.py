@@ -215,6 +215,7 @@ def model_config(cfg: TrainConfig, vocab_size: int, max_tokens: int) -> GridMode
         mlp_hidden=cfg.mlp_hidden,
         flood_steps=cfg.flood_steps,
         content_channels=cfg.content_channels,
+        content_transition=cfg.content_transition,
     )
 
 
