@@ -103,3 +103,13 @@ def test_dataset_tokens_are_reencoded_for_a_bundle_vocabulary() -> None:
     assert tuple(encode(tuple(SCHEMA.tokens(AbstractAction.of("open", ["red", "door"]))))) == tuple(
         other.tokens(AbstractAction.of("open", ["red", "door"]))
     )
+
+
+def test_a_trajectory_without_actions_is_skipped_after_reencoding() -> None:
+    from parl.eval.f1 import _Retokenised
+
+    empty = _Retokenised(traj([]), lambda row: np.asarray(row, np.int64))
+    assert empty.actions.shape == (0, 4)
+    with_empty = feasibility_f1(Counter(), [traj([True, True, False]), empty], max_offset=3)
+    alone = feasibility_f1(Counter(), [traj([True, True, False])], max_offset=3)
+    assert with_empty["offsets"] == alone["offsets"]

@@ -148,7 +148,9 @@ class _Retokenised:
 
     def __init__(self, traj: Labelled, encode: Any) -> None:
         self.states, self.feasible = traj.states, traj.feasible
-        self.actions = np.stack([encode(tuple(int(t) for t in row)) for row in traj.actions])
+        rows = [encode(tuple(int(t) for t in row)) for row in traj.actions]
+        # a trajectory without actions (an exploration prefix of length 0) scores nothing
+        self.actions = np.stack(rows) if rows else np.zeros((0, traj.actions.shape[1]), np.int64)
 
 
 def _retokeniser(source: Any, target: Any, bundle: str) -> Any:
