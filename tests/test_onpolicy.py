@@ -121,3 +121,21 @@ def test_training_on_extra_data_fine_tuned_from_a_checkpoint(onpolicy_dataset, t
     with pytest.raises(CheckpointError, match="another architecture"):
         train(other)
     assert torch.isfinite(torch.as_tensor(tuned["history"][-1]["val_loss"]))
+
+
+def test_cli_collects_and_refuses_test_tasks(tmp_path):
+    from typer.testing import CliRunner
+
+    from parl.cli import app
+
+    runner = CliRunner()
+    base = ["data", "collect-onpolicy", str(BUNDLE), "key-door", str(tmp_path / "op")]
+    res = runner.invoke(app, [*base, "--split", "longer-steps/test", "-n", "2", "-w", "1"])
+    assert res.exit_code == 2 and "training tasks" in res.output
+    res = runner.invoke(
+        app,
+        [*base, "--split", "longer-steps/train", "-n", "2", "-w", "1", "--beam", "4", "--quiet"],
+    )
+    assert res.exit_code == 0, res.output
+    with Dataset(tmp_path / "op") as ds:
+        assert ds.config["kind"] == "on-policy" and ds.config["options"]["max_plan_length"] == 3

@@ -19,6 +19,23 @@ def _fail(exc: ParlError) -> None:
     raise typer.Exit(2)
 
 
+SplitOption = Annotated[
+    str | None, typer.Option(help="paper split as SPLIT/PART, e.g. longer-steps/train")
+]
+
+
+def _split(split: str | None, training_only: bool = False) -> dict:
+    """TaskOptions keywords of a ``SPLIT/PART`` option (none when not given)."""
+    from parl.envs.babyai import split_options
+
+    if not split:
+        return {}
+    name, _, part = split.partition("/")
+    if training_only and part == "test":
+        raise InputError("on-policy data comes from training tasks, not a test split")
+    return dict(split_options(name, part))
+
+
 def _run_collection(out: Path, config: object, workers: int, quiet: bool) -> float:
     """Collect (or resume) ``config`` into ``out``; returns the wall seconds."""
     from parl.data.collect import collect as run
@@ -87,9 +104,7 @@ def collect(
         float, typer.Option(help="share of exploration trajectories (plan prefix, random actions)")
     ] = 0.0,
     shard_size: Annotated[int, typer.Option(help="trajectories per shard")] = 1000,
-    split: Annotated[
-        str | None, typer.Option(help="paper split as SPLIT/PART, e.g. longer-steps/train")
-    ] = None,
+    split: SplitOption = None,
     min_plan_length: Annotated[int | None, typer.Option()] = None,
     max_plan_length: Annotated[int | None, typer.Option()] = None,
     withhold: Annotated[list[str] | None, typer.Option(help="e.g. 'red key' (repeatable)")] = None,
@@ -98,13 +113,9 @@ def collect(
 ) -> None:
     """Collect demonstrations (planner + oracle controller) on N worker processes."""
     from parl.data.collect import CollectConfig
-    from parl.envs.babyai import split_options
 
     try:
-        options: dict = {}
-        if split:
-            name, _, part = split.partition("/")
-            options.update(split_options(name, part))
+        options = _split(split)
         for key, value in (
             ("min_plan_length", min_plan_length),
             ("max_plan_length", max_plan_length),
@@ -131,9 +142,7 @@ def collect_onpolicy(
     num: Annotated[int, typer.Option("--num", "-n", help="number of episodes")] = 1000,
     workers: Annotated[int, typer.Option("--workers", "-w")] = 2,
     seed: Annotated[int, typer.Option(help="episode j uses seed + j")] = 500_000,
-    split: Annotated[
-        str | None, typer.Option(help="paper split as SPLIT/PART, e.g. longer-steps/train")
-    ] = None,
+    split: SplitOption = None,
     beam: Annotated[int, typer.Option(help="beam width of the acting planner")] = 16,
     horizon: Annotated[int, typer.Option()] = 8,
     threshold: Annotated[float, typer.Option(help="goal acceptance threshold")] = 0.9,
@@ -143,22 +152,15 @@ def collect_onpolicy(
 ) -> None:
     """Record the closed loop of a bundle's planner on training tasks (on-policy data)."""
     from parl.data.onpolicy import OnPolicyCollectConfig
-    from parl.envs.babyai import split_options
 
     try:
-        options: dict = {}
-        if split:
-            name, _, part = split.partition("/")
-            if part == "test":
-                raise InputError("on-policy data comes from training tasks, not a test split")
-            options.update(split_options(name, part))
         config = OnPolicyCollectConfig(
             setting,
             num,
             str(bundle),
             seed,
             shard_size,
-            options,
+            _split(split, training_only=True),
             beam,
             horizon,
             threshold,
