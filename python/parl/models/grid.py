@@ -202,18 +202,14 @@ class GridTransition(nn.Module):
     def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         words = self.words(action)
         x = latent.permute(0, 3, 1, 2)
-        if self.content_only:
-            k = self.content
-            y, reach = x[:, :k], x[:, -2:]
-            for i, (a, film, b) in enumerate(zip(self.a, self.film, self.b, strict=True)):
-                gamma, beta = film(words[:, i])[:, :, None, None].chunk(2, dim=1)
-                h = a(torch.relu(torch.cat([y, reach], 1)))
-                y = y + b(torch.relu(h * (1 + gamma) + beta))
-            return with_flood(torch.cat([y, x[:, k:]], 1), self.flood, y)
+        k, reach = self.content, x[:, -2:]
+        y = x[:, :k] if self.content_only else x  # what the blocks rewrite
         for i, (a, film, b) in enumerate(zip(self.a, self.film, self.b, strict=True)):
             gamma, beta = film(words[:, i])[:, :, None, None].chunk(2, dim=1)
-            x = x + b(torch.relu(a(torch.relu(x)) * (1 + gamma) + beta))
-        return with_flood(x, self.flood, x[:, : self.content] if self.content else None)
+            seen = torch.cat([y, reach], 1) if self.content_only else y
+            y = y + b(torch.relu(a(torch.relu(seen)) * (1 + gamma) + beta))
+        out = torch.cat([y, x[:, k:]], 1) if self.content_only else y
+        return with_flood(out, self.flood, out[:, :k] if k else None)
 
 
 class GridFeasibility(nn.Module):

@@ -293,28 +293,12 @@ def train_model(
     )
 
     if cfg.init_checkpoint:  # fine-tuning: weights only, a fresh optimiser and schedule
-        init = load_checkpoint(cfg.init_checkpoint)
-        if _architecture(init["model_config"]) != mcfg.to_json():
-            raise CheckpointError(
-                f"{cfg.init_checkpoint} is from another architecture: expected {mcfg.to_json()},"
-                f" found {init['model_config']}"
-            )
-        check_vocabulary(data.schema, init["schema"]["vocabulary"], cfg.dataset)
-        check_state_dict(model, init["model"], cfg.init_checkpoint)
-        model.load_state_dict(init["model"])
+        _load_weights(model, cfg.init_checkpoint, data.schema, cfg.dataset)
 
     # --- resume from the last checkpoint of this run
     start_epoch, history, best, elapsed = 0, [], -1.0, 0.0
     if resume and last.exists():
-        ckpt = load_checkpoint(last)
-        if _architecture(ckpt["model_config"]) != mcfg.to_json():
-            raise CheckpointError(
-                f"{last} is from another architecture: expected {mcfg.to_json()},"
-                f" found {ckpt['model_config']}"
-            )
-        check_vocabulary(data.schema, ckpt["schema"]["vocabulary"], cfg.dataset)
-        check_state_dict(model, ckpt["model"], str(last))
-        model.load_state_dict(ckpt["model"])
+        ckpt = _load_weights(model, last, data.schema, cfg.dataset)
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["scheduler"])
         start_epoch, history = int(ckpt["epoch"]), list(ckpt["history"])
@@ -394,6 +378,22 @@ def _architecture(recorded: dict[str, Any]) -> dict[str, Any] | None:
         return GridModelConfig(**recorded).to_json()
     except (TypeError, ValueError):
         return None
+
+
+def _load_weights(model: GridModel, path: str | Path, schema: Any, dataset: str) -> dict[str, Any]:
+    """Load ``path``'s weights into ``model`` after checking architecture, vocabulary and keys;
+    returns the checkpoint (resume also restores its optimiser and schedule)."""
+    ckpt = load_checkpoint(path)
+    expected = model.cfg.to_json()
+    if _architecture(ckpt["model_config"]) != expected:
+        raise CheckpointError(
+            f"{path} is from another architecture: expected {expected},"
+            f" found {ckpt['model_config']}"
+        )
+    check_vocabulary(schema, ckpt["schema"]["vocabulary"], dataset)
+    check_state_dict(model, ckpt["model"], str(path))
+    model.load_state_dict(ckpt["model"])
+    return ckpt
 
 
 def _extra_info(path: str, schema: Any) -> tuple[Any, dict[str, Any]]:
