@@ -219,3 +219,24 @@ def test_a_content_transition_keeps_the_context_and_floods_from_the_new_content(
     assert float((nxt[..., :3] - z[..., :3]).abs().sum()) > 0  # content rewritten
     with pytest.raises(ValueError, match="content_transition"):
         GridModelConfig(channels=8, content_transition=True)
+
+
+@pytest.mark.parametrize("content", [0, 3])
+def test_a_normalised_transition_edits_at_a_scale_independent_of_its_input(content):
+    """``transition_norm``: scaling the latent 1000x leaves the size of T's edit about the same
+    (without the norm it grows with the input: the rolled latent can run away)."""
+    obs = torch.as_tensor(observations(n=2))
+    actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:2]))
+    growth = {}
+    for norm in (False, True):
+        torch.manual_seed(0)
+        cfg = replace(CFG, content_channels=content, content_transition=bool(content))
+        model = GridModel(replace(cfg, transition_norm=norm)).eval()
+        with torch.no_grad():
+            z = model.encoder(obs)
+            edits = [
+                float((model.transition(s * z, actions) - s * z)[..., :-2].norm())
+                for s in (1.0, 1000.0)
+            ]
+        growth[norm] = edits[1] / edits[0]
+    assert growth[True] < 10 < 100 < growth[False]

@@ -210,10 +210,16 @@ def test_withheld_combinations_are_never_labelled():
 
 def test_a_content_channel_model_trains_and_exports(tiny_dataset, tmp_path):
     cfg = tiny_config(
-        tiny_dataset, tmp_path / "content", epochs=1, content_channels=3, content_transition=True
+        tiny_dataset,
+        tmp_path / "content",
+        epochs=1,
+        content_channels=3,
+        content_transition=True,
+        transition_norm=True,
     )
     last = train(cfg)
-    assert load_checkpoint(last)["model_config"]["content_channels"] == 3
+    recorded = load_checkpoint(last)["model_config"]
+    assert recorded["content_channels"] == 3 and recorded["transition_norm"]
     bundle = export_checkpoint(last, tmp_path / "bundle")
     manifest = json.loads((bundle / "manifest.json").read_text())
     assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4

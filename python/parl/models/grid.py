@@ -50,6 +50,7 @@ class GridModelConfig:
     flood_steps: int = 40  # propagation steps of the reachability channel (0 = none)
     content_channels: int = 0  # latent channels that are the cell's own embedding (0 = none)
     content_transition: bool = False  # T rewrites only the content from content and reach
+    transition_norm: bool = False  # T's blocks normalise each cell's input (pre-norm)
     grid: tuple[int, int] = (13, 13)  # observation height and width
     obs_channels: int = 5  # observation channels
 
@@ -82,6 +83,17 @@ class ResBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return x + self.b(torch.relu(self.a(torch.relu(x))))
+
+
+class CellNorm(nn.Module):
+    """Layer norm over the channels of each cell of a channels-first map ``[B, C, H, W]``."""
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.norm = nn.LayerNorm(channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.norm(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
 
 
 def cross_max(x: torch.Tensor) -> torch.Tensor:
@@ -181,6 +193,10 @@ class GridTransition(nn.Module):
     rewrite only the content (``y + conv1x1(relu(FiLM(conv3x3_d([y, reach]))))``); the context
     channels pass through. An edit then depends on what the cells around hold, not on where
     they lie in the training scenes (a door between two corridor rooms opens like one off the hall).
+    With ``transition_norm`` each block reads its input normalised per cell (``relu(norm(x))``
+    for ``relu(x)``): a block's edit then has a scale set by its weights, not by its input's, so
+    the latent cannot grow geometrically over the rolled blocks (an unnormalised 8-epoch schedule
+    diverged, its rolled latent reaching 1e9).
     """
 
     def __init__(self, cfg: GridModelConfig, flood: Flood | None = None) -> None:
@@ -194,6 +210,9 @@ class GridTransition(nn.Module):
         )
         self.film = nn.ModuleList(nn.Linear(2 * cfg.word_dim, 2 * c) for _ in self.a)
         self.b = nn.ModuleList(nn.Conv2d(c, outputs, 1) for _ in self.a)
+        self.norms = (
+            nn.ModuleList(CellNorm(inputs) for _ in self.a) if cfg.transition_norm else None
+        )
         if self.content:
             self.flood = flood
         else:
@@ -207,6 +226,8 @@ class GridTransition(nn.Module):
         for i, (a, film, b) in enumerate(zip(self.a, self.film, self.b, strict=True)):
             gamma, beta = film(words[:, i])[:, :, None, None].chunk(2, dim=1)
             seen = torch.cat([y, reach], 1) if self.content_only else y
+            if self.norms is not None:
+                seen = self.norms[i](seen)
             y = y + b(torch.relu(a(torch.relu(seen)) * (1 + gamma) + beta))
         out = torch.cat([y, x[:, k:]], 1) if self.content_only else y
         return with_flood(out, self.flood, out[:, :k] if k else None)

@@ -57,6 +57,7 @@ class TrainConfig:
     flood_steps: int = 40  # propagation steps of the model's reachability channels (0 = none)
     content_channels: int = 0  # latent channels holding each cell's own embedding (flood gates)
     content_transition: bool = False  # the transition rewrites only the content channels
+    transition_norm: bool = False  # the transition's blocks normalise each cell's input
     # machine
     threads: int = 2  # torch intra-op threads per process
     progress: bool = True  # show a tqdm progress bar

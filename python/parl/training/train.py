@@ -216,6 +216,7 @@ def model_config(cfg: TrainConfig, vocab_size: int, max_tokens: int) -> GridMode
         flood_steps=cfg.flood_steps,
         content_channels=cfg.content_channels,
         content_transition=cfg.content_transition,
+        transition_norm=cfg.transition_norm,
     )
 
 
