@@ -54,11 +54,11 @@ def test_shapes_and_ranges():
     assert p.shape == (3,) and bool(((p >= 0) & (p <= 1)).all())
 
 
-@pytest.mark.parametrize("keys", [False, True])
-def test_scoring_many_actions_at_once_equals_scoring_each(keys):
+@pytest.mark.parametrize("keys,additive", [(False, False), (True, False), (True, True)])
+def test_scoring_many_actions_at_once_equals_scoring_each(keys, additive):
     """Training's batched dense scoring is the exported per-pair head, action by action."""
     torch.manual_seed(0)
-    model = GridModel(replace(CFG, feasibility_keys=keys)).eval()
+    model = GridModel(replace(CFG, feasibility_keys=keys, feasibility_additive=additive)).eval()
     with torch.no_grad():
         z = model.encoder(torch.as_tensor(observations(n=3)))
         keys_ = model.feasibility.project(z)
@@ -174,8 +174,9 @@ def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys):
 def test_per_pair_graph_folds_the_key_projection_exactly():
     """The exported per-pair logits equal projecting every cell first, with and without keys."""
     torch.manual_seed(0)
-    for keys in (False, True):
-        model = GridModel(replace(CFG, feasibility_keys=keys)).eval()
+    for keys, additive in ((False, False), (True, False), (True, True)):
+        model = GridModel(replace(CFG, feasibility_keys=keys, feasibility_additive=additive))
+        model.eval()
         with torch.no_grad():
             z = model.encoder(torch.as_tensor(observations(n=4)))
             actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:4]))
@@ -183,6 +184,23 @@ def test_per_pair_graph_folds_the_key_projection_exactly():
             projected = model.feasibility.head(model.feasibility.project(z), actions)
         torch.testing.assert_close(folded, projected, rtol=0, atol=1e-5)
         assert float(folded.std()) > 0
+
+
+def test_an_additive_query_composes_the_words_of_an_action():
+    """``feasibility_additive``: the match terms of (pick-up red key) are those of its words, so
+    red key + blue ball = red ball + blue key for every head (not so for the MLP query)."""
+    ids = {str(a): i for i, a in enumerate(SCHEMA.actions)}
+    names = ["(pick-up red key)", "(pick-up blue ball)", "(pick-up red ball)", "(pick-up blue key)"]
+    actions = torch.as_tensor(np.asarray(SCHEMA.token_table)[[ids[n] for n in names]])
+    gaps = {}
+    for additive in (False, True):
+        torch.manual_seed(0)
+        feas = GridModel(replace(CFG, feasibility_additive=additive)).feasibility.eval()
+        with torch.no_grad():
+            _, gamma, beta = feas._condition(actions)
+        terms = torch.cat([gamma.flatten(1), beta], 1)
+        gaps[additive] = float((terms[0] + terms[1] - terms[2] - terms[3]).abs().max())
+    assert gaps[True] < 1e-5 < 1e-3 < gaps[False]
 
 
 def test_content_channels_are_the_cells_own_and_gate_the_shared_flood():

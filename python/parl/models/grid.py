@@ -45,6 +45,7 @@ class GridModelConfig:
     feasibility_channels: int = 16  # key width per feasibility head
     feasibility_heads: int = 8  # match heads of the feasibility model
     feasibility_keys: bool = True  # project cells to keys per pair (False: match the latent)
+    feasibility_additive: bool = False  # each word adds to every match score (novel combinations)
     word_dim: int = 32  # word embedding size
     mlp_hidden: int = 64  # hidden units of the feasibility MLP
     flood_steps: int = 40  # propagation steps of the reachability channel (0 = none)
@@ -246,6 +247,13 @@ class GridFeasibility(nn.Module):
     pooled scores and the action embedding gives the logit. ``gamma, beta`` come from an MLP of
     the K word embeddings. (A stack of K FiLM'd ReLU layers, as the paper describes, settled on
     the base rate here: every cell died under the ReLUs before the action mattered.)
+
+    With ``feasibility_additive``, ``gamma, beta`` are linear in the words (each word adds its
+    own match terms: colour, type and verb) and the MLP reads only the pooled scores: a cell's
+    score for ``(pick-up red key)`` is its "red" score plus its "key" score, each learned from
+    other combinations, and one threshold on the pooled scores serves every action. An action
+    never seen in training (the red key) is then judged by the same rule as the seen ones, where
+    an MLP of the words' embedding gives it an untrained query.
     """
 
     def __init__(self, cfg: GridModelConfig) -> None:
@@ -258,11 +266,16 @@ class GridFeasibility(nn.Module):
             self.width = cfg.channels
             hf = self.heads * self.width
         self.keys = nn.Linear(cfg.channels, hf) if cfg.feasibility_keys else nn.Identity()
-        self.query = nn.Sequential(
-            nn.Linear(e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, hf + self.heads)
-        )
+        self.additive = cfg.feasibility_additive
+        if self.additive:
+            self.query: nn.Module = nn.Linear(e, hf + self.heads)
+        else:
+            self.query = nn.Sequential(
+                nn.Linear(e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, hf + self.heads)
+            )
+        pooled_inputs = self.heads if self.additive else self.heads + e
         self.mlp = nn.Sequential(
-            nn.Linear(self.heads + e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, 1)
+            nn.Linear(pooled_inputs, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, 1)
         )
 
     def project(self, latent: torch.Tensor) -> torch.Tensor:
@@ -277,6 +290,12 @@ class GridFeasibility(nn.Module):
         hf = self.heads * self.width
         return e, q[..., :hf].unflatten(-1, (self.heads, self.width)), q[..., hf:]
 
+    def _decide(self, pooled: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        """Logits ``[...]`` from the pooled head scores ``[..., heads]`` (and, unless additive,
+        the action embedding ``e``)."""
+        inputs = pooled if self.additive else torch.cat([pooled, e], dim=-1)
+        return self.mlp(inputs).squeeze(-1)
+
     def head(self, keys: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Logits ``[B]`` from :meth:`project`'s keys, one action ``[B, K]`` per state (the
         exported graph)."""
@@ -286,7 +305,7 @@ class GridFeasibility(nn.Module):
         else:
             k = keys.reshape(keys.shape[0], keys.shape[1], self.heads, self.width)
             scores = (k * gamma[:, None]).sum(-1)  # [B, cells, heads]
-        return self.mlp(torch.cat([scores.amax(dim=1) + beta, e], dim=1)).squeeze(1)
+        return self._decide(scores.amax(dim=1) + beta, e)
 
     def head_many(self, keys: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Logits ``[B, D]`` of ``D`` actions ``[B, D, K]`` per state, equal to :meth:`head` on
@@ -300,7 +319,7 @@ class GridFeasibility(nn.Module):
         else:
             k = keys.reshape(B, keys.shape[1], self.heads, self.width)
             pooled = torch.einsum("bnhw,bdhw->bdnh", k, gamma).amax(dim=2)
-        return self.mlp(torch.cat([pooled + beta, e], dim=-1)).squeeze(-1)
+        return self._decide(pooled + beta, e)
 
     def logits(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Logits ``[B]`` of one action per latent (the exported per-pair graph).
@@ -317,8 +336,7 @@ class GridFeasibility(nn.Module):
         folded = torch.einsum("bhw,hwc->bhc", gamma, weight)
         offset = (gamma * self.keys.bias.view(self.heads, self.width)).sum(-1)  # [B, heads]
         scores = torch.bmm(latent.flatten(1, 2), folded.transpose(1, 2))  # [B, cells, heads]
-        pooled = scores.amax(dim=1) + offset + beta
-        return self.mlp(torch.cat([pooled, e], dim=1)).squeeze(1)
+        return self._decide(scores.amax(dim=1) + offset + beta, e)
 
     def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(self.logits(latent, action))

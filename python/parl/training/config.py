@@ -34,6 +34,7 @@ class TrainConfig:
     feasibility_channels: int = 16  # key width per feasibility head
     feasibility_heads: int = 8  # match heads of the feasibility model
     feasibility_keys: bool = True  # per-pair key projection (False: heads match the latent)
+    feasibility_additive: bool = False  # match scores linear in the words; MLP of scores only
     encoder_dilations: list[int] = field(default_factory=lambda: [1, 2, 4, 8, 1, 2, 4, 8])  # phi
     transition_dilations: list[int] = field(default_factory=lambda: [1, 2, 4, 8])  # T, one per word
     word_dim: int = 32  # action word embedding size

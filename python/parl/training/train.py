@@ -211,6 +211,7 @@ def model_config(cfg: TrainConfig, vocab_size: int, max_tokens: int) -> GridMode
         feasibility_channels=cfg.feasibility_channels,
         feasibility_heads=cfg.feasibility_heads,
         feasibility_keys=cfg.feasibility_keys,
+        feasibility_additive=cfg.feasibility_additive,
         word_dim=cfg.word_dim,
         mlp_hidden=cfg.mlp_hidden,
         flood_steps=cfg.flood_steps,
