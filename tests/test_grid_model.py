@@ -186,6 +186,33 @@ def test_per_pair_graph_folds_the_key_projection_exactly():
         assert float(folded.std()) > 0
 
 
+@pytest.mark.parametrize("content", [0, 3])
+def test_a_normalised_context_keeps_its_scale_whatever_the_encoder_weights(content):
+    """``context_norm``: phi's context channels are unit-scale per cell, also with the encoder's
+    output layer scaled 1000x (without the norm they grow with it), and the content and flood
+    channels are left as they are."""
+    obs = torch.as_tensor(observations(n=2))
+    lo, hi = content, CFG.channels - 2
+    largest = {}
+    for norm in (False, True):
+        torch.manual_seed(0)
+        model = GridModel(replace(CFG, content_channels=content, context_norm=norm)).eval()
+        with torch.no_grad():
+            z = model.encoder(obs)
+            model.encoder.out.weight.mul_(1000)
+            model.encoder.out.bias.mul_(1000)
+            scaled = model.encoder(obs)
+        largest[norm] = float(scaled[..., lo:hi].abs().max())
+        if norm:
+            context = z[..., lo:hi]
+            zeros, ones = torch.zeros(z.shape[:3]), torch.ones(z.shape[:3])
+            torch.testing.assert_close(context.mean(-1), zeros, atol=1e-5, rtol=0)
+            torch.testing.assert_close(context.var(-1, unbiased=False), ones, atol=1e-3, rtol=0)
+            if content:  # the content is the cell's own embedding, whatever the output layer
+                torch.testing.assert_close(scaled[..., :lo], z[..., :lo], atol=0, rtol=0)
+    assert largest[True] <= (hi - lo) ** 0.5 + 1e-4 < 100 < largest[False]
+
+
 def test_an_additive_query_composes_the_words_of_an_action():
     """``feasibility_additive``: the match terms of (pick-up red key) are those of its words, so
     red key + blue ball = red ball + blue key for every head (not so for the MLP query)."""

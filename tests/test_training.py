@@ -217,11 +217,12 @@ def test_a_content_channel_model_trains_and_exports(tiny_dataset, tmp_path):
         content_transition=True,
         transition_norm=True,
         feasibility_additive=True,
+        context_norm=True,
     )
     last = train(cfg)
     recorded = load_checkpoint(last)["model_config"]
     assert recorded["content_channels"] == 3 and recorded["transition_norm"]
-    assert recorded["feasibility_additive"]
+    assert recorded["feasibility_additive"] and recorded["context_norm"]
     bundle = export_checkpoint(last, tmp_path / "bundle")
     manifest = json.loads((bundle / "manifest.json").read_text())
     assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4

@@ -52,6 +52,7 @@ class GridModelConfig:
     content_channels: int = 0  # latent channels that are the cell's own embedding (0 = none)
     content_transition: bool = False  # T rewrites only the content from content and reach
     transition_norm: bool = False  # T's blocks normalise each cell's input (pre-norm)
+    context_norm: bool = False  # phi's context channels normalised per cell (bounded scale)
     grid: tuple[int, int] = (13, 13)  # observation height and width
     obs_channels: int = 5  # observation channels
 
@@ -144,6 +145,10 @@ class GridEncoder(nn.Module):
     embedding, unmixed with its context, and the flood gates read only them: passability is then
     a function of what a cell holds, which the transition can reproduce anywhere (an opened door
     is passable wherever it is), not of where the cell lies in the training scenes.
+
+    With ``context_norm`` the other channels (the context, not the content nor the flood) are
+    normalised per cell, without a learned gain: the L2 target ``phi(s')`` is detached, so nothing
+    else bounds their scale, and two content-transition schedules diverged with it growing to 1e8.
     """
 
     def __init__(self, cfg: GridModelConfig) -> None:
@@ -154,6 +159,8 @@ class GridEncoder(nn.Module):
         self.out = nn.Conv2d(c, c, 1)
         gate_inputs = self.content or c
         self.flood = Flood(gate_inputs, cfg.flood_steps) if cfg.flood_steps else None
+        self.context_norm = cfg.context_norm
+        self.context = (self.content, c - (2 if self.flood is not None else 0))  # [lo, hi)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         idx = observation.long()
@@ -163,10 +170,19 @@ class GridEncoder(nn.Module):
         )
         x = x.permute(0, 3, 1, 2)
         h = x + self.out(torch.relu(self.blocks(x)))
+        if self.context_norm:
+            h = self._normalise_context(h)
         if self.content:
             k = self.content
             return with_flood(torch.cat([x[:, :k], h[:, k:]], 1), self.flood, x[:, :k])
         return with_flood(h, self.flood, gates_from=x)
+
+    def _normalise_context(self, h: torch.Tensor) -> torch.Tensor:
+        """``h [B, C, H, W]`` with channels ``content .. C - 2`` normalised per cell."""
+        lo, hi = self.context
+        context = h[:, lo:hi].permute(0, 2, 3, 1)
+        context = nn.functional.layer_norm(context, (hi - lo,)).permute(0, 3, 1, 2)
+        return torch.cat([h[:, :lo], context, h[:, hi:]], 1)
 
 
 class ActionWords(nn.Module):

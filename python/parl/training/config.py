@@ -59,6 +59,7 @@ class TrainConfig:
     content_channels: int = 0  # latent channels holding each cell's own embedding (flood gates)
     content_transition: bool = False  # the transition rewrites only the content channels
     transition_norm: bool = False  # the transition's blocks normalise each cell's input
+    context_norm: bool = False  # phi's context channels normalised per cell (bounds the latent)
     # machine
     threads: int = 2  # torch intra-op threads per process
     progress: bool = True  # show a tqdm progress bar

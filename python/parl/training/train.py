@@ -218,6 +218,7 @@ def model_config(cfg: TrainConfig, vocab_size: int, max_tokens: int) -> GridMode
         content_channels=cfg.content_channels,
         content_transition=cfg.content_transition,
         transition_norm=cfg.transition_norm,
+        context_norm=cfg.context_norm,
     )
 
 
