@@ -266,6 +266,35 @@ def test_a_content_transition_keeps_the_context_and_floods_from_the_new_content(
         GridModelConfig(channels=8, content_transition=True)
 
 
+def test_a_categorical_content_transition_writes_the_embedding_of_the_cells_it_predicts():
+    """``categorical_content``: T's content is the expected embedding under its index logits;
+    logits certain of one (type, colour, state, carried) give exactly that cell's embedding."""
+    torch.manual_seed(0)
+    cfg = replace(CFG, content_channels=3, content_transition=True, categorical_content=True)
+    model = GridModel(cfg).eval()
+    assert model.transition.tables is model.encoder.tables
+    obs = torch.as_tensor(observations(n=2))
+    actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:2]))
+    chosen = (2, 1, 0, 5, 3)  # wall, green, open, key carried, ... (any indices)
+    with torch.no_grad():
+        z = model.encoder(obs)
+        nxt, logits = model.transition.predict(z, actions)
+        assert logits.shape == (2, sum(model.transition.sizes), 13, 13)
+        cats = model.transition.categories
+        cats.weight.zero_()
+        bias = torch.full_like(cats.bias, -1e4)
+        offsets = np.cumsum([0, *model.transition.sizes[:-1]])
+        for offset, j in zip(offsets, chosen, strict=True):
+            bias[offset + j] = 0.0
+        cats.bias.copy_(bias)
+        certain = model.transition(z, actions)
+    expected = sum(t.weight[j, :3] for t, j in zip(model.encoder.tables, chosen, strict=True))
+    torch.testing.assert_close(certain[..., :3], expected.expand(2, 13, 13, 3), atol=1e-5, rtol=0)
+    torch.testing.assert_close(certain[..., 3:-2], z[..., 3:-2], atol=0, rtol=0)  # context kept
+    with pytest.raises(ValueError, match="categorical_content"):
+        GridModelConfig(channels=8, content_channels=3, categorical_content=True)
+
+
 @pytest.mark.parametrize("content", [0, 3])
 def test_a_normalised_transition_edits_at_a_scale_independent_of_its_input(content):
     """``transition_norm``: scaling the latent 1000x leaves the size of T's edit about the same

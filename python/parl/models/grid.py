@@ -53,6 +53,7 @@ class GridModelConfig:
     content_transition: bool = False  # T rewrites only the content from content and reach
     transition_norm: bool = False  # T's blocks normalise each cell's input (pre-norm)
     context_norm: bool = False  # phi's context channels normalised per cell (bounded scale)
+    categorical_content: bool = False  # T predicts next cell indices; content = their embedding
     grid: tuple[int, int] = (13, 13)  # observation height and width
     obs_channels: int = 5  # observation channels
 
@@ -66,6 +67,8 @@ class GridModelConfig:
             raise ValueError("content_channels must leave room for the 2 flood channels")
         if self.content_transition and not (self.content_channels and self.flood_steps):
             raise ValueError("content_transition needs content_channels and the flood")
+        if self.categorical_content and not self.content_transition:
+            raise ValueError("categorical_content needs content_transition")
 
     @property
     def latent_shape(self) -> tuple[int, int, int]:
@@ -214,9 +217,22 @@ class GridTransition(nn.Module):
     for ``relu(x)``): a block's edit then has a scale set by its weights, not by its input's, so
     the latent cannot grow geometrically over the rolled blocks (an unnormalised 8-epoch schedule
     diverged, its rolled latent reaching 1e9).
+
+    With ``categorical_content`` the blocks' output is read as logits over each cell's next
+    observation indices (type, colour, state, carried type and colour: :meth:`predict` returns
+    them, and training adds their cross-entropy against the next observation), and the new content
+    is the expected embedding under them, through ``phi``'s own tables (detached: moving the
+    tables together would be a cheaper way to lower the latent loss). A rolled content is then
+    always a mixture of the embeddings of real cells, which the shared flood gates and the
+    feasibility model have seen, instead of a vector that drifts from them step after step.
     """
 
-    def __init__(self, cfg: GridModelConfig, flood: Flood | None = None) -> None:
+    def __init__(
+        self,
+        cfg: GridModelConfig,
+        flood: Flood | None = None,
+        tables: nn.ModuleList | None = None,
+    ) -> None:
         super().__init__()
         c, self.content = cfg.channels, cfg.content_channels
         self.content_only = cfg.content_transition
@@ -234,8 +250,19 @@ class GridTransition(nn.Module):
             self.flood = flood
         else:
             self.flood = Flood(c, cfg.flood_steps) if cfg.flood_steps else None
+        self.tables = tables if cfg.categorical_content else None  # phi's, shared
+        if self.tables is not None:
+            self.sizes = [t.num_embeddings for t in self.tables]
+            self.categories = nn.Conv2d(self.content + 2, sum(self.sizes), 1)
 
     def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.predict(latent, action)[0]
+
+    def predict(
+        self, latent: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The next latent, and with ``categorical_content`` the logits ``[B, sum(sizes), H, W]``
+        of each cell's next observation indices (``None`` otherwise)."""
         words = self.words(action)
         x = latent.permute(0, 3, 1, 2)
         k, reach = self.content, x[:, -2:]
@@ -246,8 +273,15 @@ class GridTransition(nn.Module):
             if self.norms is not None:
                 seen = self.norms[i](seen)
             y = y + b(torch.relu(a(torch.relu(seen)) * (1 + gamma) + beta))
+        logits = None
+        if self.tables is not None:
+            logits = self.categories(torch.cat([y, reach], 1))
+            y = sum(
+                torch.einsum("bnhw,nk->bkhw", part.softmax(1), table.weight[:, :k].detach())
+                for part, table in zip(logits.split(self.sizes, 1), self.tables, strict=True)
+            )
         out = torch.cat([y, x[:, k:]], 1) if self.content_only else y
-        return with_flood(out, self.flood, out[:, :k] if k else None)
+        return with_flood(out, self.flood, out[:, :k] if k else None), logits
 
 
 class GridFeasibility(nn.Module):
@@ -365,7 +399,9 @@ class GridModel(nn.Module):
         super().__init__()
         self.cfg = cfg or GridModelConfig()
         self.encoder = GridEncoder(self.cfg)
-        self.transition = GridTransition(self.cfg, flood=self.encoder.flood)
+        self.transition = GridTransition(
+            self.cfg, flood=self.encoder.flood, tables=self.encoder.tables
+        )
         self.feasibility = GridFeasibility(self.cfg)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:

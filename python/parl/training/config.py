@@ -60,6 +60,8 @@ class TrainConfig:
     content_transition: bool = False  # the transition rewrites only the content channels
     transition_norm: bool = False  # the transition's blocks normalise each cell's input
     context_norm: bool = False  # phi's context channels normalised per cell (bounds the latent)
+    categorical_content: bool = False  # T predicts each cell's next indices (content transition)
+    category_weight: float = 1.0  # weight of the cross-entropy of those against the next state
     # machine
     threads: int = 2  # torch intra-op threads per process
     progress: bool = True  # show a tqdm progress bar

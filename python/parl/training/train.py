@@ -11,7 +11,9 @@ Loss of one batch of trajectory suffixes ``s_k .. s_{k+m}``, actions ``a_k .. a_
     feasibility = mean over steps           of focal(f(z_i, a_{k+i}), feasible_{k+i})
     dense       = mean over reached states x D drawn actions a of focal(f(z_i, a), label(s_i, a))
     reach       = mean over reached states  of BCE(flood channels of z_i, reachability(s_{k+i}))
+    category    = mean over feasible steps  of CE(T's per-cell index logits, s_{k+i+1})
     loss = latent_weight * latent + feasibility + dense_weight * dense + reach_weight * reach
+           + category_weight * category
 
 The L2 target ``phi(s')`` is detached by default (``target_grad = false``): with gradient on both
 sides the cheapest way to lower the L2 term is to shrink every latent towards one point.
@@ -86,7 +88,7 @@ class Rollout(nn.Module):
         targets[flat] = codes
         targets = targets.view(B, T1, *codes.shape[1:])
         z = targets[:, 0]
-        latent_err, step_logits, dense_logits, rolled = [], [], [], []
+        latent_err, step_logits, dense_logits, rolled, category_err = [], [], [], [], []
         for i in range(T1):
             rolled.append(z)
             projected = feas.project(z)
@@ -95,13 +97,17 @@ class Rollout(nn.Module):
             if i == T1 - 1:
                 break
             step_logits.append(feas.head(projected, b["actions"][:, i]))
-            z = trans(z, b["actions"][:, i])
+            z, logits = trans.predict(z, b["actions"][:, i])
+            if logits is not None:
+                category_err.append(category_loss(logits, b["states"][:, i + 1], trans.sizes))
             target = targets[:, i + 1] if self.target_grad else targets[:, i + 1].detach()
             latent_err.append((z - target).pow(2).flatten(1).mean(1))
         out: dict[str, torch.Tensor] = {}
         lat_mask = b["state_mask"][:, 1:].float()
         out["latent_sum"] = (torch.stack(latent_err, 1) * lat_mask).sum()
         out["latent_count"] = lat_mask.sum()
+        if category_err:
+            out["category_sum"] = (torch.stack(category_err, 1) * lat_mask).sum()
         step_mask = b["step_mask"].float()
         out["step_logits"] = torch.stack(step_logits, 1)
         out["feas_sum"] = (
@@ -123,6 +129,21 @@ class Rollout(nn.Module):
         return out
 
 
+def category_loss(
+    logits: torch.Tensor, observation: torch.Tensor, sizes: list[int]
+) -> torch.Tensor:
+    """Per-sample cross-entropy ``[B]`` of a transition's per-cell index logits
+    ``[B, sum(sizes), H, W]`` against the next observation ``[B, H, W, channels]``, averaged over
+    cells and channels."""
+    idx = observation.long()
+    parts = logits.split(sizes, 1)
+    losses = [
+        F.cross_entropy(part, idx[..., ch].clamp(0, n - 1), reduction="none").flatten(1).mean(1)
+        for ch, (part, n) in enumerate(zip(parts, sizes, strict=True))
+    ]
+    return torch.stack(losses, 1).mean(1)
+
+
 def to_tensors(batch: Batch) -> dict[str, torch.Tensor]:
     return {k: torch.as_tensor(np.ascontiguousarray(v)) for k, v in vars(batch).items()}
 
@@ -131,6 +152,8 @@ def combine(out: dict[str, torch.Tensor], cfg: TrainConfig) -> torch.Tensor:
     """The training loss of one batch (each term a mean over its valid entries)."""
     loss = cfg.latent_weight * out["latent_sum"] / out["latent_count"].clamp(min=1)
     loss = loss + out["feas_sum"] / out["feas_count"].clamp(min=1)
+    if "category_sum" in out:
+        loss = loss + cfg.category_weight * out["category_sum"] / out["latent_count"].clamp(min=1)
     if "dense_sum" in out:
         loss = loss + cfg.dense_weight * out["dense_sum"] / out["dense_count"].clamp(min=1)
     if "reach_sum" in out:
@@ -219,6 +242,7 @@ def model_config(cfg: TrainConfig, vocab_size: int, max_tokens: int) -> GridMode
         content_transition=cfg.content_transition,
         transition_norm=cfg.transition_norm,
         context_norm=cfg.context_norm,
+        categorical_content=cfg.categorical_content,
     )
 
 
