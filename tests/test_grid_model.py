@@ -213,6 +213,31 @@ def test_a_normalised_context_keeps_its_scale_whatever_the_encoder_weights(conte
     assert largest[True] <= (hi - lo) ** 0.5 + 1e-4 < 100 < largest[False]
 
 
+@pytest.mark.parametrize("content", [0, 3])
+def test_a_transition_flooding_from_the_previous_reach_ignores_the_start_gate(content):
+    """``flood_from_reach``: T's reach grows from the latent's own (never shrinks) and no start
+    gate can seed it elsewhere (with a learned start cell, a gate forced open floods every cell)."""
+    obs = torch.as_tensor(observations(n=2))
+    actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:2]))
+    seeded = {}
+    for from_reach in (False, True):
+        torch.manual_seed(0)
+        cfg = replace(CFG, content_channels=content, content_transition=bool(content))
+        model = GridModel(replace(cfg, flood_from_reach=from_reach)).eval()
+        with torch.no_grad():
+            z = model.encoder(obs)
+            before = model.transition(z, actions)
+            model.transition.flood.gates.bias[1] = 100.0  # the start gate open everywhere
+            after = model.transition(z, actions)
+        if from_reach:
+            assert bool((before[..., -2] >= z[..., -2] - 1e-6).all())
+            torch.testing.assert_close(after[..., -2:], before[..., -2:], atol=0, rtol=0)
+        seeded[from_reach] = float(after[..., -2].min())
+    assert seeded[False] > 0.99 > seeded[True]
+    with pytest.raises(ValueError, match="flood_from_reach"):
+        GridModelConfig(flood_steps=0, flood_from_reach=True)
+
+
 def test_an_additive_query_composes_the_words_of_an_action():
     """``feasibility_additive``: the match terms of (pick-up red key) are those of its words, so
     red key + blue ball = red ball + blue key for every head (not so for the MLP query)."""

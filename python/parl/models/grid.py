@@ -54,6 +54,7 @@ class GridModelConfig:
     transition_norm: bool = False  # T's blocks normalise each cell's input (pre-norm)
     context_norm: bool = False  # phi's context channels normalised per cell (bounded scale)
     categorical_content: bool = False  # T predicts next cell indices; content = their embedding
+    flood_from_reach: bool = False  # T floods from the previous reach, not a learned start cell
     grid: tuple[int, int] = (13, 13)  # observation height and width
     obs_channels: int = 5  # observation channels
 
@@ -69,6 +70,8 @@ class GridModelConfig:
             raise ValueError("content_transition needs content_channels and the flood")
         if self.categorical_content and not self.content_transition:
             raise ValueError("categorical_content needs content_transition")
+        if self.flood_from_reach and not self.flood_steps:
+            raise ValueError("flood_from_reach needs the flood (flood_steps > 0)")
 
     @property
     def latent_shape(self) -> tuple[int, int, int]:
@@ -115,7 +118,8 @@ class Flood(nn.Module):
     ``reach = max(reach, cross_max(reach) * passable)``; returns ``[reach, cross_max(reach)]``
     (the cells the agent can walk to, and the cells it can face). A value-iteration-like
     propagation: a plain CNN needs a grid-sized receptive field and many examples to learn
-    reachability through rooms and doors, and it is what feasibility turns on.
+    reachability through rooms and doors, and it is what feasibility turns on. A given ``start``
+    ``[B, 1, H, W]`` replaces ``reach_0`` (the transition's ``flood_from_reach``).
     """
 
     def __init__(self, channels: int, steps: int) -> None:
@@ -123,21 +127,25 @@ class Flood(nn.Module):
         self.steps = steps
         self.gates = nn.Conv2d(channels, 2, 1)  # reads ``channels`` features per cell
 
-    def forward(self, h: torch.Tensor) -> torch.Tensor:
+    def forward(self, h: torch.Tensor, start: torch.Tensor | None = None) -> torch.Tensor:
         gates = torch.sigmoid(self.gates(h))
-        passable, reach = gates[:, :1], gates[:, 1:]
+        passable, reach = gates[:, :1], gates[:, 1:] if start is None else start
         for _ in range(self.steps):
             reach = torch.maximum(reach, cross_max(reach) * passable)
         return torch.cat([reach, cross_max(reach)], dim=1)
 
 
 def with_flood(
-    h: torch.Tensor, flood: Flood | None, gates_from: torch.Tensor | None = None
+    h: torch.Tensor,
+    flood: Flood | None,
+    gates_from: torch.Tensor | None = None,
+    start: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Channels-first features -> channels-last latent, the last 2 channels the flood's
     (its gates read ``gates_from``, by default ``h``)."""
     if flood is not None:
-        h = torch.cat([h[:, :-2], flood(h if gates_from is None else gates_from)], dim=1)
+        gates = h if gates_from is None else gates_from
+        h = torch.cat([h[:, :-2], flood(gates, start)], dim=1)
     return h.permute(0, 2, 3, 1)
 
 
@@ -225,6 +233,12 @@ class GridTransition(nn.Module):
     tables together would be a cheaper way to lower the latent loss). A rolled content is then
     always a mixture of the embeddings of real cells, which the shared flood gates and the
     feasibility model have seen, instead of a vector that drifts from them step after step.
+
+    With ``flood_from_reach`` the new reach is flooded from the previous one (the agent ends an
+    abstract action inside the region it could walk to, and no action here closes a way) through
+    the new passability, instead of from a start cell the gates pick out of T's output: on the
+    red-key split that start gate fired at the never-seen red key's own cell in the rolled latent
+    (0.55-0.68 after the first door opened), so the flood reached the key behind locked doors.
     """
 
     def __init__(
@@ -250,6 +264,7 @@ class GridTransition(nn.Module):
             self.flood = flood
         else:
             self.flood = Flood(c, cfg.flood_steps) if cfg.flood_steps else None
+        self.from_reach = cfg.flood_from_reach
         self.tables = tables if cfg.categorical_content else None  # phi's, shared
         if self.tables is not None:
             self.sizes = [t.num_embeddings for t in self.tables]
@@ -281,7 +296,8 @@ class GridTransition(nn.Module):
                 for part, table in zip(logits.split(self.sizes, 1), self.tables, strict=True)
             )
         out = torch.cat([y, x[:, k:]], 1) if self.content_only else y
-        return with_flood(out, self.flood, out[:, :k] if k else None), logits
+        start = x[:, -2:-1] if self.from_reach else None
+        return with_flood(out, self.flood, out[:, :k] if k else None, start), logits
 
 
 class GridFeasibility(nn.Module):
