@@ -238,6 +238,24 @@ def test_a_transition_flooding_from_the_previous_reach_ignores_the_start_gate(co
         GridModelConfig(flood_steps=0, flood_from_reach=True)
 
 
+def test_an_agent_start_floods_phi_from_the_agents_cell_only():
+    """``agent_start``: phi's reach holds the agent's cell whatever the start gate says (forced shut
+    or open), so an unseen object cannot seed it."""
+    torch.manual_seed(0)
+    obs = torch.as_tensor(observations(n=2))
+    agent = obs[..., 0] == 10
+    model = GridModel(replace(CFG, agent_start=True)).eval()
+    with torch.no_grad():
+        shut, opened = [], []
+        for bias, out in ((-100.0, shut), (100.0, opened)):
+            model.encoder.flood.gates.bias[1] = bias
+            out.append(model.encoder(obs)[..., -2])
+    torch.testing.assert_close(shut[0], opened[0], atol=0, rtol=0)
+    assert bool((shut[0][agent] == 1).all())
+    with pytest.raises(ValueError, match="agent_start"):
+        GridModelConfig(flood_steps=0, agent_start=True)
+
+
 def test_an_additive_query_composes_the_words_of_an_action():
     """``feasibility_additive``: the match terms of (pick-up red key) are those of its words, so
     red key + blue ball = red ball + blue key for every head (not so for the MLP query)."""

@@ -220,12 +220,14 @@ def test_a_content_channel_model_trains_and_exports(tiny_dataset, tmp_path):
         context_norm=True,
         categorical_content=True,
         flood_from_reach=True,
+        agent_start=True,
     )
     last = train(cfg)
     recorded = load_checkpoint(last)["model_config"]
     assert recorded["content_channels"] == 3 and recorded["transition_norm"]
     assert recorded["feasibility_additive"] and recorded["context_norm"]
     assert recorded["categorical_content"] and recorded["flood_from_reach"]
+    assert recorded["agent_start"]
     bundle = export_checkpoint(last, tmp_path / "bundle")
     manifest = json.loads((bundle / "manifest.json").read_text())
     assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4

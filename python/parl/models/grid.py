@@ -28,6 +28,9 @@ from typing import Any
 import torch
 from torch import nn
 
+#: Type index of the agent's cell in the observation (minigrid's ``OBJECT_TO_IDX["agent"]``).
+AGENT_TYPE = 10
+
 #: Sizes of the index tables for the five observation channels (type, colour, state, carried
 #: type, carried colour); indices outside are clamped.
 CHANNEL_SIZES = (16, 8, 4, 16, 8)
@@ -55,6 +58,7 @@ class GridModelConfig:
     context_norm: bool = False  # phi's context channels normalised per cell (bounded scale)
     categorical_content: bool = False  # T predicts next cell indices; content = their embedding
     flood_from_reach: bool = False  # T floods from the previous reach, not a learned start cell
+    agent_start: bool = False  # phi floods from the agent's cell, not a learned start cell
     grid: tuple[int, int] = (13, 13)  # observation height and width
     obs_channels: int = 5  # observation channels
 
@@ -72,6 +76,8 @@ class GridModelConfig:
             raise ValueError("categorical_content needs content_transition")
         if self.flood_from_reach and not self.flood_steps:
             raise ValueError("flood_from_reach needs the flood (flood_steps > 0)")
+        if self.agent_start and not self.flood_steps:
+            raise ValueError("agent_start needs the flood (flood_steps > 0)")
 
     @property
     def latent_shape(self) -> tuple[int, int, int]:
@@ -157,6 +163,9 @@ class GridEncoder(nn.Module):
     a function of what a cell holds, which the transition can reproduce anywhere (an opened door
     is passable wherever it is), not of where the cell lies in the training scenes.
 
+    With ``agent_start`` the flood starts at the agent's cell (read from the observation) instead of
+    a learned start gate, which an unseen cell can open (the red key, after ``flood_from_reach``).
+
     With ``context_norm`` the other channels (the context, not the content nor the flood) are
     normalised per cell, without a learned gain: the L2 target ``phi(s')`` is detached, so nothing
     else bounds their scale, and two content-transition schedules diverged with it growing to 1e8.
@@ -171,6 +180,7 @@ class GridEncoder(nn.Module):
         gate_inputs = self.content or c
         self.flood = Flood(gate_inputs, cfg.flood_steps) if cfg.flood_steps else None
         self.context_norm = cfg.context_norm
+        self.agent_start = cfg.agent_start
         self.context = (self.content, c - (2 if self.flood is not None else 0))  # [lo, hi)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
@@ -183,10 +193,11 @@ class GridEncoder(nn.Module):
         h = x + self.out(torch.relu(self.blocks(x)))
         if self.context_norm:
             h = self._normalise_context(h)
+        start = (idx[..., 0] == AGENT_TYPE).float()[:, None] if self.agent_start else None
         if self.content:
             k = self.content
-            return with_flood(torch.cat([x[:, :k], h[:, k:]], 1), self.flood, x[:, :k])
-        return with_flood(h, self.flood, gates_from=x)
+            return with_flood(torch.cat([x[:, :k], h[:, k:]], 1), self.flood, x[:, :k], start)
+        return with_flood(h, self.flood, gates_from=x, start=start)
 
     def _normalise_context(self, h: torch.Tensor) -> torch.Tensor:
         """``h [B, C, H, W]`` with channels ``content .. C - 2`` normalised per cell."""

@@ -63,6 +63,7 @@ class TrainConfig:
     categorical_content: bool = False  # T predicts each cell's next indices (content transition)
     category_weight: float = 1.0  # weight of the cross-entropy of those against the next state
     flood_from_reach: bool = False  # T floods from the previous reach (no learned start cell)
+    agent_start: bool = False  # phi floods from the agent's cell (no learned start cell)
     # machine
     threads: int = 2  # torch intra-op threads per process
     progress: bool = True  # show a tqdm progress bar

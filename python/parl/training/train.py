@@ -244,6 +244,7 @@ def model_config(cfg: TrainConfig, vocab_size: int, max_tokens: int) -> GridMode
         context_norm=cfg.context_norm,
         categorical_content=cfg.categorical_content,
         flood_from_reach=cfg.flood_from_reach,
+        agent_start=cfg.agent_start,
     )
 
 
