@@ -14,20 +14,16 @@ import numpy as np
 import torch
 from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
 
-from parl.actions import ActionSchema
 from parl.envs.babyai import execute, shortest_plan
 from parl.eval.tasks import eval_setting
-from parl.models.grid import GridModel, GridModelConfig
+from parl.training.checkpoint import load_checkpoint, model_from_checkpoint
 from parl.training.labels import action_codes, feasibility_labels
 
 
 def main(path: str, tasks: int) -> None:
     torch.set_num_threads(1)
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    model = GridModel(GridModelConfig(**ckpt["model_config"]))
-    model.load_state_dict(ckpt["model"])
+    model, schema = model_from_checkpoint(load_checkpoint(path), path)
     model.eval()
-    schema = ActionSchema.from_json(ckpt["schema"])
     names = [str(a) for a in schema.actions]
     table = torch.as_tensor(np.asarray(schema.token_table))
     codes = action_codes(schema)
