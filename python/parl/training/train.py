@@ -25,6 +25,7 @@ import math
 import os
 import sys
 import time
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -225,27 +226,10 @@ def evaluate(
 
 
 def model_config(cfg: TrainConfig, vocab_size: int, max_tokens: int) -> GridModelConfig:
-    return GridModelConfig(
-        vocab_size=vocab_size,
-        max_tokens=max_tokens,
-        channels=cfg.channels,
-        encoder_dilations=tuple(cfg.encoder_dilations),
-        transition_dilations=tuple(cfg.transition_dilations),
-        feasibility_channels=cfg.feasibility_channels,
-        feasibility_heads=cfg.feasibility_heads,
-        feasibility_keys=cfg.feasibility_keys,
-        feasibility_additive=cfg.feasibility_additive,
-        word_dim=cfg.word_dim,
-        mlp_hidden=cfg.mlp_hidden,
-        flood_steps=cfg.flood_steps,
-        content_channels=cfg.content_channels,
-        content_transition=cfg.content_transition,
-        transition_norm=cfg.transition_norm,
-        context_norm=cfg.context_norm,
-        categorical_content=cfg.categorical_content,
-        flood_from_reach=cfg.flood_from_reach,
-        agent_start=cfg.agent_start,
-    )
+    """The architecture: every :class:`GridModelConfig` field the training config names, plus the
+    schema's vocabulary size and words per action."""
+    shared = {f.name: getattr(cfg, f.name) for f in fields(GridModelConfig) if hasattr(cfg, f.name)}
+    return GridModelConfig(vocab_size=vocab_size, max_tokens=max_tokens, **shared)
 
 
 def train(cfg: TrainConfig, resume: bool = False, stop_after: int | None = None) -> Path:
