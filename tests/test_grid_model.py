@@ -54,11 +54,24 @@ def test_shapes_and_ranges():
     assert p.shape == (3,) and bool(((p >= 0) & (p <= 1)).all())
 
 
-@pytest.mark.parametrize("keys,additive", [(False, False), (True, False), (True, True)])
-def test_scoring_many_actions_at_once_equals_scoring_each(keys, additive):
+QUERIES = [  # feasibility_keys, feasibility_additive, feasibility_conjunctive
+    (False, False, False),
+    (True, False, False),
+    (True, True, False),
+    (False, False, True),
+]
+
+
+@pytest.mark.parametrize("keys,additive,conjunctive", QUERIES)
+def test_scoring_many_actions_at_once_equals_scoring_each(keys, additive, conjunctive):
     """Training's batched dense scoring is the exported per-pair head, action by action."""
     torch.manual_seed(0)
-    model = GridModel(replace(CFG, feasibility_keys=keys, feasibility_additive=additive)).eval()
+    query = dict(
+        feasibility_keys=keys,
+        feasibility_additive=additive,
+        feasibility_conjunctive=conjunctive,
+    )
+    model = GridModel(replace(CFG, **query)).eval()
     with torch.no_grad():
         z = model.encoder(torch.as_tensor(observations(n=3)))
         keys_ = model.feasibility.project(z)
@@ -131,10 +144,11 @@ def test_labels_agree_with_executing_every_action():
     assert checked > 500
 
 
-@pytest.mark.parametrize("keys", [True, False])
-def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys):
+@pytest.mark.parametrize("keys,conjunctive", [(True, False), (False, False), (False, True)])
+def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys, conjunctive):
     torch.manual_seed(0)
-    model = GridModel(replace(CFG, feasibility_keys=keys)).eval()
+    cfg = replace(CFG, feasibility_keys=keys, feasibility_conjunctive=conjunctive)
+    model = GridModel(cfg).eval()
     with torch.no_grad():  # perturb so that no layer is near-identity
         for p in model.parameters():
             p.add_(0.1 * torch.randn_like(p))
@@ -174,9 +188,13 @@ def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys):
 def test_per_pair_graph_folds_the_key_projection_exactly():
     """The exported per-pair logits equal projecting every cell first, with and without keys."""
     torch.manual_seed(0)
-    for keys, additive in ((False, False), (True, False), (True, True)):
-        model = GridModel(replace(CFG, feasibility_keys=keys, feasibility_additive=additive))
-        model.eval()
+    for keys, additive, conjunctive in QUERIES:
+        query = dict(
+            feasibility_keys=keys,
+            feasibility_additive=additive,
+            feasibility_conjunctive=conjunctive,
+        )
+        model = GridModel(replace(CFG, **query)).eval()
         with torch.no_grad():
             z = model.encoder(torch.as_tensor(observations(n=4)))
             actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:4]))
@@ -271,6 +289,49 @@ def test_an_additive_query_composes_the_words_of_an_action():
         terms = torch.cat([gamma.flatten(1), beta], 1)
         gaps[additive] = float((terms[0] + terms[1] - terms[2] - terms[3]).abs().max())
     assert gaps[True] < 1e-5 < 1e-3 < gaps[False]
+
+
+def test_a_conjunctive_query_needs_every_word_to_match_in_the_same_cell():
+    """``feasibility_conjunctive``: per cell, the log-product of one match per word, the same
+    terms for a word whatever the action; one word matching nowhere caps the pooled score however
+    well the others match, and padding words count for nothing."""
+    torch.manual_seed(0)
+    cfg = replace(CFG, feasibility_keys=False, feasibility_conjunctive=True)
+    feas = GridModel(cfg).feasibility.eval()
+    ids = {str(a): i for i, a in enumerate(SCHEMA.actions)}
+    table = np.asarray(SCHEMA.token_table)
+    red_key, red_ball = (
+        torch.as_tensor(table[ids[n]])[None] for n in ("(pick-up red key)", "(pick-up red ball)")
+    )
+    with torch.no_grad():
+        g_key, b_key, m_key = feas._word_terms(red_key)
+        g_ball, b_ball, _ = feas._word_terms(red_ball)
+        heads = cfg.feasibility_heads
+        torch.testing.assert_close(g_key[:, : 2 * heads], g_ball[:, : 2 * heads])  # pick-up, red
+        assert (
+            float((g_key[:, 2 * heads : 3 * heads] - g_ball[:, 2 * heads : 3 * heads]).abs().max())
+            > 1e-3
+        )
+        words = int((red_key != 0).sum())
+        assert m_key.sum() == words * heads  # the padding slot is masked out
+        # a latent on which the "key" word matches nowhere for head 0: far along minus its gamma
+        direction = -g_key[0, 2 * heads]
+        latent = 50.0 * direction / direction.norm() + 0.01 * torch.randn(1, 13 * 13, cfg.channels)
+        scores = torch.bmm(latent, g_key.transpose(1, 2)) + b_key[:, None]
+        key_terms = torch.nn.functional.logsigmoid(scores[..., 2 * heads])  # [1, cells]
+        pooled = feas._conjoin(torch.bmm(latent, g_key.transpose(1, 2)), b_key, m_key)
+        assert float(key_terms.amax()) < -5
+        assert float(pooled[0, 0]) <= float(key_terms.amax()) + 1e-6  # capped by the missing word
+        # the same latent scored with an unmasked padding word gives another score
+        unmasked = feas._conjoin(
+            torch.bmm(latent, g_key.transpose(1, 2)), b_key, torch.ones_like(m_key)
+        )
+        assert float((unmasked - pooled).abs().max()) > 1e-4
+
+
+def test_a_conjunctive_query_matches_the_latent_itself():
+    with pytest.raises(ValueError, match="feasibility_conjunctive"):
+        GridModelConfig(feasibility_conjunctive=True)  # feasibility_keys defaults to true
 
 
 def test_content_channels_are_the_cells_own_and_gate_the_shared_flood():

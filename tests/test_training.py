@@ -197,6 +197,23 @@ def test_a_tiny_model_fits_feasibility(tiny_dataset):
     assert f1 > 0.9, float(f1)
 
 
+def test_a_conjunctive_query_model_trains_and_exports(tiny_dataset, tmp_path):
+    cfg = tiny_config(
+        tiny_dataset,
+        tmp_path / "conjunctive",
+        epochs=1,
+        feasibility_keys=False,
+        feasibility_conjunctive=True,
+        flood_from_reach=True,
+        agent_start=True,
+    )
+    last = train(cfg)
+    assert load_checkpoint(last)["model_config"]["feasibility_conjunctive"]
+    bundle = export_checkpoint(last, tmp_path / "bundle")
+    manifest = json.loads((bundle / "manifest.json").read_text())
+    assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4
+
+
 def test_withheld_combinations_are_never_labelled():
     from parl.envs.babyai import SCHEMA
     from parl.language import discover_schema

@@ -49,6 +49,7 @@ class GridModelConfig:
     feasibility_heads: int = 8  # match heads of the feasibility model
     feasibility_keys: bool = True  # project cells to keys per pair (False: match the latent)
     feasibility_additive: bool = False  # each word adds to every match score (novel combinations)
+    feasibility_conjunctive: bool = False  # a cell's match is the product of its words' matches
     word_dim: int = 32  # word embedding size
     mlp_hidden: int = 64  # hidden units of the feasibility MLP
     flood_steps: int = 40  # propagation steps of the reachability channel (0 = none)
@@ -78,6 +79,11 @@ class GridModelConfig:
             raise ValueError("flood_from_reach needs the flood (flood_steps > 0)")
         if self.agent_start and not self.flood_steps:
             raise ValueError("agent_start needs the flood (flood_steps > 0)")
+        if self.feasibility_conjunctive and (self.feasibility_keys or self.feasibility_additive):
+            raise ValueError(
+                "feasibility_conjunctive matches the latent per word: it needs"
+                " feasibility_keys = false and feasibility_additive = false"
+            )
 
     @property
     def latent_shape(self) -> tuple[int, int, int]:
@@ -331,6 +337,14 @@ class GridFeasibility(nn.Module):
     other combinations, and one threshold on the pooled scores serves every action. An action
     never seen in training (the red key) is then judged by the same rule as the seen ones, where
     an MLP of the words' embedding gives it an untrained query.
+
+    With ``feasibility_conjunctive`` each word ``w`` of the action has its own linear match
+    ``t_hw = gamma_hw . z_cell + beta_hw`` per head, and a cell's score is
+    ``sum_w log sigmoid(t_hw)``: the log of a product of per-word probabilities (a noisy AND), so
+    a cell scores high for ``(pick-up red key)`` only where it is red *and* a key *and* can be
+    picked up, each judged by a term learned from other combinations. (The additive query let
+    one strong word make up for a missing one: a red ball, or an unreachable key.) The MLP again
+    reads only the pooled scores.
     """
 
     def __init__(self, cfg: GridModelConfig) -> None:
@@ -344,13 +358,16 @@ class GridFeasibility(nn.Module):
             hf = self.heads * self.width
         self.keys = nn.Linear(cfg.channels, hf) if cfg.feasibility_keys else nn.Identity()
         self.additive = cfg.feasibility_additive
-        if self.additive:
-            self.query: nn.Module = nn.Linear(e, hf + self.heads)
+        self.conjunctive = cfg.feasibility_conjunctive
+        if self.conjunctive:  # one match per word: applied to each word's embedding
+            self.query: nn.Module = nn.Linear(cfg.word_dim, hf + self.heads)
+        elif self.additive:
+            self.query = nn.Linear(e, hf + self.heads)
         else:
             self.query = nn.Sequential(
                 nn.Linear(e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, hf + self.heads)
             )
-        pooled_inputs = self.heads if self.additive else self.heads + e
+        pooled_inputs = self.heads if self.additive or self.conjunctive else self.heads + e
         self.mlp = nn.Sequential(
             nn.Linear(pooled_inputs, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, 1)
         )
@@ -367,15 +384,38 @@ class GridFeasibility(nn.Module):
         hf = self.heads * self.width
         return e, q[..., :hf].unflatten(-1, (self.heads, self.width)), q[..., hf:]
 
-    def _decide(self, pooled: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
-        """Logits ``[...]`` from the pooled head scores ``[..., heads]`` (and, unless additive,
-        the action embedding ``e``)."""
-        inputs = pooled if self.additive else torch.cat([pooled, e], dim=-1)
+    def _word_terms(self, action: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The conjunctive query: token ids ``[..., K]`` -> per-word FiLM terms
+        ``gamma [..., K * heads, width]``, ``beta [..., K * heads]`` and the mask of real (not
+        padding) words ``[..., K * heads]``."""
+        q = self.query(self.words(action))  # [..., K, hf + heads]
+        hf = self.heads * self.width
+        gamma = q[..., :hf].unflatten(-1, (self.heads, self.width)).flatten(-3, -2)
+        mask = (action != 0).to(q.dtype)[..., None].expand(*action.shape, self.heads)
+        return gamma, q[..., hf:].flatten(-2), mask.flatten(-2)
+
+    def _conjoin(
+        self, scores: torch.Tensor, beta: torch.Tensor, mask: torch.Tensor
+    ) -> torch.Tensor:
+        """Per-word matches ``[..., cells, K * heads]`` -> pooled log-product ``[..., heads]``."""
+        terms = nn.functional.logsigmoid(scores + beta[..., None, :]) * mask[..., None, :]
+        per_cell = terms.unflatten(-1, (-1, self.heads)).sum(-2)  # [..., cells, heads]
+        return per_cell.amax(dim=-2)
+
+    def _decide(self, pooled: torch.Tensor, e: torch.Tensor | None) -> torch.Tensor:
+        """Logits ``[...]`` from the pooled head scores ``[..., heads]`` (and, unless additive
+        or conjunctive, the action embedding ``e``)."""
+        inputs = pooled if e is None or self.additive else torch.cat([pooled, e], dim=-1)
         return self.mlp(inputs).squeeze(-1)
 
     def head(self, keys: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Logits ``[B]`` from :meth:`project`'s keys, one action ``[B, K]`` per state (the
         exported graph)."""
+        if self.conjunctive:
+            gamma, beta, mask = self._word_terms(action)
+            return self._decide(
+                self._conjoin(torch.bmm(keys, gamma.transpose(1, 2)), beta, mask), None
+            )
         e, gamma, beta = self._condition(action)
         if isinstance(self.keys, nn.Identity):  # every head matches the whole latent cell
             scores = torch.bmm(keys, gamma.transpose(1, 2))
@@ -389,6 +429,11 @@ class GridFeasibility(nn.Module):
         each (state, action) pair but without copying the keys per action (training's dense
         labels score many actions per rolled state)."""
         B, D = actions.shape[:2]
+        if self.conjunctive:
+            gamma, beta, mask = self._word_terms(actions)  # [B, D, K * heads, width], ...
+            scores = torch.bmm(keys, gamma.flatten(1, 2).transpose(1, 2))  # [B, cells, D * ...]
+            scores = scores.unflatten(-1, (D, -1)).transpose(1, 2)  # [B, D, cells, K * heads]
+            return self._decide(self._conjoin(scores, beta, mask), None)
         e, gamma, beta = self._condition(actions)
         if isinstance(self.keys, nn.Identity):
             scores = torch.bmm(keys, gamma.reshape(B, D * self.heads, self.width).transpose(1, 2))
