@@ -119,6 +119,12 @@ def export_bundle(
             np.abs(model.transition(latents.numpy(), actions.numpy(), m) - nxt.numpy()).max()
         ),
     }
+    broken = sorted(k for k, v in diffs.items() if not np.isfinite(v))
+    if broken:  # not written: JSON has no NaN, and the bundle must not look checked
+        raise BundleError(
+            f"ONNX and torch disagree: the {', '.join(broken)} graph gave non-finite outputs"
+            f" on the held-out samples (max |onnx - torch|: {diffs})"
+        )
     parity = {"max_abs_diff": diffs, "samples": len(obs), "tolerance": tolerance}
     write_manifest(directory, **fields, parity=parity)
     worst = max(diffs.values())

@@ -398,7 +398,11 @@ class GridFeasibility(nn.Module):
         self, scores: torch.Tensor, beta: torch.Tensor, mask: torch.Tensor
     ) -> torch.Tensor:
         """Per-word matches ``[..., cells, K * heads]`` -> pooled log-product ``[..., heads]``."""
-        terms = nn.functional.logsigmoid(scores + beta[..., None, :]) * mask[..., None, :]
+        x = scores + beta[..., None, :]
+        # log sigmoid, written so that its ONNX graph stays finite (the exported LogSigmoid
+        # underflows to log 0 for very negative x, and -inf * a padding mask of 0 is NaN)
+        log_sigmoid = torch.clamp(x, max=0.0) - torch.log1p(torch.exp(-x.abs()))
+        terms = log_sigmoid * mask[..., None, :]
         per_cell = terms.unflatten(-1, (-1, self.heads)).sum(-2)  # [..., cells, heads]
         return per_cell.amax(dim=-2)
 
