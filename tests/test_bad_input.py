@@ -128,6 +128,32 @@ def test_model_returning_nan(grid_copy) -> None:
         planner.plan(np.zeros((13, 13, 4), np.float32), parl.AbstractAction.of("open", "red door"))
 
 
+def test_export_fails_on_non_finite_outputs(tmp_path) -> None:
+    """NaN differences fail the parity check (``NaN <= tolerance`` is false, but ``max`` may
+    skip a NaN), and no manifest with a NaN in it (invalid JSON) is left behind."""
+    from parl.envs.babyai import SCHEMA, make
+    from parl.language import discover_schema
+    from parl.models.export import export_bundle
+    from parl.models.grid import GridModel, GridModelConfig
+
+    torch.manual_seed(0)
+    model = GridModel(GridModelConfig(channels=8, encoder_dilations=(1, 2), flood_steps=4)).eval()
+    env = make("key-door")
+    observations = np.stack([env.reset(seed=s)[0] for s in range(4)]).astype(np.float32)
+    with pytest.raises(BundleError, match="feasibility graph gave non-finite outputs"):
+        export_bundle(
+            tmp_path / "b",
+            encoder=model.encoder,
+            feasibility=NanFeasibility(),
+            transition=model.transition,
+            schema=discover_schema([[a] for a in SCHEMA.actions]),
+            observation_shape=observations.shape[1:],
+            example_observations=observations,
+            domain="babyai",
+        )
+    assert json.loads((tmp_path / "b" / "manifest.json").read_text())["parity"] == {}
+
+
 def test_a_rust_panic_becomes_a_model_error() -> None:
     from parl import _core
 

@@ -11,7 +11,6 @@ import pytest
 import torch
 
 import parl
-from parl import BundleError
 from parl.bundle import load_bundle
 from parl.envs.babyai import SCHEMA, execute, make, shortest_plan
 from parl.language import discover_schema
@@ -184,33 +183,6 @@ def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys, conjunctive
     obs0, _ = env.reset(seed=5)
     plan = parl.load(out).plan(obs0, env.unwrapped.mission)
     assert plan.stats is not None
-
-
-class NanFeasibility(torch.nn.Module):
-    """A feasibility graph whose outputs are all NaN, in torch and in ONNX."""
-
-    def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return latent.mean(dim=(1, 2, 3)) * float("nan") + action[:, 0].float() * 0
-
-
-def test_export_fails_on_non_finite_outputs(tmp_path):
-    """NaN differences fail the parity check (``NaN <= tolerance`` is false, but ``max`` may
-    skip a NaN), and no manifest with a NaN in it (invalid JSON) is left behind."""
-    torch.manual_seed(0)
-    model = GridModel(CFG).eval()
-    obs = observations(n=4)
-    with pytest.raises(BundleError, match="feasibility graph gave non-finite outputs"):
-        export_bundle(
-            tmp_path / "b",
-            encoder=model.encoder,
-            feasibility=NanFeasibility(),
-            transition=model.transition,
-            schema=discover_schema([[a] for a in SCHEMA.actions]),
-            observation_shape=obs.shape[1:],
-            example_observations=obs,
-            domain="babyai",
-        )
-    assert json.loads((tmp_path / "b" / "manifest.json").read_text())["parity"] == {}
 
 
 def test_per_pair_graph_folds_the_key_projection_exactly():
