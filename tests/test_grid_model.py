@@ -54,22 +54,24 @@ def test_shapes_and_ranges():
     assert p.shape == (3,) and bool(((p >= 0) & (p <= 1)).all())
 
 
-QUERIES = [  # feasibility_keys, feasibility_additive, feasibility_conjunctive
-    (False, False, False),
-    (True, False, False),
-    (True, True, False),
-    (False, False, True),
+QUERIES = [  # feasibility_keys, feasibility_additive, feasibility_conjunctive, reach gate
+    (False, False, False, False),
+    (True, False, False, False),
+    (True, True, False, False),
+    (False, False, True, False),
+    (False, False, True, True),
 ]
 
 
-@pytest.mark.parametrize("keys,additive,conjunctive", QUERIES)
-def test_scoring_many_actions_at_once_equals_scoring_each(keys, additive, conjunctive):
+@pytest.mark.parametrize("keys,additive,conjunctive,gate", QUERIES)
+def test_scoring_many_actions_at_once_equals_scoring_each(keys, additive, conjunctive, gate):
     """Training's batched dense scoring is the exported per-pair head, action by action."""
     torch.manual_seed(0)
     query = dict(
         feasibility_keys=keys,
         feasibility_additive=additive,
         feasibility_conjunctive=conjunctive,
+        feasibility_reach_gate=gate,
     )
     model = GridModel(replace(CFG, **query)).eval()
     with torch.no_grad():
@@ -144,10 +146,14 @@ def test_labels_agree_with_executing_every_action():
     assert checked > 500
 
 
-@pytest.mark.parametrize("keys,conjunctive", [(True, False), (False, False), (False, True)])
-def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys, conjunctive):
+@pytest.mark.parametrize(
+    "keys,conjunctive,gate", [(True, False, False), (False, False, False), (False, True, True)]
+)
+def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys, conjunctive, gate):
     torch.manual_seed(0)
-    cfg = replace(CFG, feasibility_keys=keys, feasibility_conjunctive=conjunctive)
+    cfg = replace(
+        CFG, feasibility_keys=keys, feasibility_conjunctive=conjunctive, feasibility_reach_gate=gate
+    )
     model = GridModel(cfg).eval()
     with torch.no_grad():  # perturb so that no layer is near-identity
         for p in model.parameters():
@@ -188,11 +194,12 @@ def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys, conjunctive
 def test_per_pair_graph_folds_the_key_projection_exactly():
     """The exported per-pair logits equal projecting every cell first, with and without keys."""
     torch.manual_seed(0)
-    for keys, additive, conjunctive in QUERIES:
+    for keys, additive, conjunctive, gate in QUERIES:
         query = dict(
             feasibility_keys=keys,
             feasibility_additive=additive,
             feasibility_conjunctive=conjunctive,
+            feasibility_reach_gate=gate,
         )
         model = GridModel(replace(CFG, **query)).eval()
         with torch.no_grad():
@@ -291,6 +298,45 @@ def test_an_additive_query_composes_the_words_of_an_action():
     assert gaps[True] < 1e-5 < 1e-3 < gaps[False]
 
 
+def test_the_reach_gate_scores_a_cell_out_of_reach_as_unmatched_whatever_its_content():
+    """``feasibility_reach_gate``: a cell's gated score is its conjunctive score plus the log of
+    its facing channel (floored), so the best cell pools to the same score when every cell can be
+    faced and loses at least log(1 / floor) - its lead when it cannot; no gradient reaches the
+    flood through the gate."""
+    from parl.models.grid import GATE_FLOOR
+
+    torch.manual_seed(0)
+    cfg = replace(CFG, feasibility_keys=False, feasibility_conjunctive=True)
+    plain = GridModel(cfg).feasibility.eval()
+    gated = GridModel(replace(cfg, feasibility_reach_gate=True)).feasibility.eval()
+    gated.load_state_dict(plain.state_dict())
+    action = torch.as_tensor(np.asarray(SCHEMA.token_table[:1]))
+    latent = torch.randn(1, 13 * 13, cfg.channels)
+    latent[..., -1] = 1.0  # every cell can be faced
+    g, b, m = plain._word_terms(action)
+    with torch.no_grad():
+        scores = torch.bmm(latent, g.transpose(1, 2))
+        torch.testing.assert_close(
+            gated._conjoin(scores, b, m, latent), plain._conjoin(scores, b, m, latent)
+        )
+        x = (scores + b[:, None]).sigmoid().log() * m[:, None]
+        per_cell = x.unflatten(-1, (-1, cfg.feasibility_heads)).sum(-2)[0, :, 0]  # head 0
+        best = int(per_cell.argmax())
+        hidden = latent.clone()
+        hidden[0, best, -1] = 0.0  # the best cell out of reach
+        pooled = float(gated._conjoin(scores, b, m, hidden)[0, 0])
+        runner_up = float(per_cell.topk(2).values[1])
+        assert pooled == pytest.approx(runner_up, abs=1e-5)
+        assert float(per_cell[best]) + float(np.log(GATE_FLOOR)) < runner_up
+    grads = []
+    for feas in (plain, gated):  # every cell faced: the gate adds log 1, and with it no gradient
+        flood = latent.clone().requires_grad_(True)
+        scores = torch.bmm(flood, g.detach().transpose(1, 2))
+        feas._conjoin(scores, b.detach(), m, flood).sum().backward()
+        grads.append(flood.grad)
+    torch.testing.assert_close(grads[0], grads[1])
+
+
 def test_a_conjunctive_query_needs_every_word_to_match_in_the_same_cell():
     """``feasibility_conjunctive``: per cell, the log-product of one match per word, the same
     terms for a word whatever the action; one word matching nowhere caps the pooled score however
@@ -368,6 +414,42 @@ def test_a_content_transition_keeps_the_context_and_floods_from_the_new_content(
     assert float((nxt[..., :3] - z[..., :3]).abs().sum()) > 0  # content rewritten
     with pytest.raises(ValueError, match="content_transition"):
         GridModelConfig(channels=8, content_transition=True)
+
+
+def test_snapped_content_is_the_nearest_real_cell_and_leaves_real_cells_as_they_are():
+    """``snap_content``: every rolled cell's content is a row of the codebook (phi's embedding of
+    a possible cell), the nearest to what T wrote; phi's own content, already such a row, is
+    kept exactly; a model without the content transition refuses it."""
+    from parl.envs.babyai.observation import cell_values
+    from parl.models.grid import snap
+
+    EXACT = "donot_use_mm_for_euclid_dist"
+    torch.manual_seed(0)
+    model = GridModel(replace(CFG, content_channels=3, content_transition=True)).eval()
+    cells = torch.as_tensor(cell_values())
+    obs = torch.as_tensor(observations("all-objects", 3))
+    seen = {tuple(v) for v in obs.reshape(-1, 5).long().tolist()}
+    assert seen <= {tuple(v) for v in cells.long().tolist()}  # the list covers real scenes
+    actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:3]))
+    with torch.no_grad():
+        z = model.encoder(obs)
+        raw = model.transition(z, actions)
+        model.transition.snap_content(model.encoder.tables, cells)
+        codes = model.transition.codebook
+        assert codes is not None and codes.shape == (len(cells), 3)
+        kept = snap(z[..., :3].permute(0, 3, 1, 2), codes).permute(0, 2, 3, 1)
+        snapped = model.transition(z, actions)
+    torch.testing.assert_close(kept, z[..., :3], rtol=0, atol=1e-6)
+    content = snapped[..., :3].reshape(-1, 3)
+    gaps = torch.cdist(content, codes, compute_mode=EXACT).amin(-1)
+    assert float(gaps.max()) < 1e-5  # on the codebook
+    nearest = torch.cdist(raw[..., :3].reshape(-1, 3), codes, compute_mode=EXACT).argmin(-1)
+    torch.testing.assert_close(content, codes[nearest], rtol=0, atol=1e-6)
+    assert float((raw[..., :3] - snapped[..., :3]).abs().max()) > 1e-3  # it did move T's output
+    torch.testing.assert_close(snapped[..., 3:-2], z[..., 3:-2], rtol=0, atol=0)  # context kept
+    plain = GridModel(CFG)
+    with pytest.raises(ValueError, match="content_transition"):
+        plain.transition.snap_content(plain.encoder.tables, cells)
 
 
 def test_a_categorical_content_transition_writes_the_embedding_of_the_cells_it_predicts():

@@ -204,14 +204,18 @@ def test_a_conjunctive_query_model_trains_and_exports(tiny_dataset, tmp_path):
         epochs=1,
         feasibility_keys=False,
         feasibility_conjunctive=True,
+        feasibility_reach_gate=True,
         flood_from_reach=True,
         agent_start=True,
     )
     last = train(cfg)
-    assert load_checkpoint(last)["model_config"]["feasibility_conjunctive"]
+    recorded = load_checkpoint(last)["model_config"]
+    assert recorded["feasibility_conjunctive"] and recorded["feasibility_reach_gate"]
     bundle = export_checkpoint(last, tmp_path / "bundle")
     manifest = json.loads((bundle / "manifest.json").read_text())
     assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4
+    with pytest.raises(InputError, match="content_transition"):  # no content channels to snap
+        export_checkpoint(last, tmp_path / "snapped", snap_content=True)
 
 
 def test_withheld_combinations_are_never_labelled():
@@ -245,6 +249,8 @@ def test_a_content_channel_model_trains_and_exports(tiny_dataset, tmp_path):
     assert recorded["feasibility_additive"] and recorded["context_norm"]
     assert recorded["categorical_content"] and recorded["flood_from_reach"]
     assert recorded["agent_start"]
-    bundle = export_checkpoint(last, tmp_path / "bundle")
-    manifest = json.loads((bundle / "manifest.json").read_text())
-    assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4
+    for snap in (False, True):
+        bundle = export_checkpoint(last, tmp_path / f"bundle-{snap}", snap_content=snap)
+        manifest = json.loads((bundle / "manifest.json").read_text())
+        assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4
+        assert manifest["training"]["snap_content"] is snap

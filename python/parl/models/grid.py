@@ -35,6 +35,9 @@ AGENT_TYPE = 10
 #: type, carried colour); indices outside are clamped.
 CHANNEL_SIZES = (16, 8, 4, 16, 8)
 
+#: Smallest facing value the reach gate takes the log of (a cell out of reach scores log 1e-4).
+GATE_FLOOR = 1e-4
+
 
 @dataclass(frozen=True)
 class GridModelConfig:
@@ -50,6 +53,7 @@ class GridModelConfig:
     feasibility_keys: bool = True  # project cells to keys per pair (False: match the latent)
     feasibility_additive: bool = False  # each word adds to every match score (novel combinations)
     feasibility_conjunctive: bool = False  # a cell's match is the product of its words' matches
+    feasibility_reach_gate: bool = False  # a cell's match also times its facing flood channel
     word_dim: int = 32  # word embedding size
     mlp_hidden: int = 64  # hidden units of the feasibility MLP
     flood_steps: int = 40  # propagation steps of the reachability channel (0 = none)
@@ -83,6 +87,11 @@ class GridModelConfig:
             raise ValueError(
                 "feasibility_conjunctive matches the latent per word: it needs"
                 " feasibility_keys = false and feasibility_additive = false"
+            )
+        if self.feasibility_reach_gate and not (self.feasibility_conjunctive and self.flood_steps):
+            raise ValueError(
+                "feasibility_reach_gate multiplies the conjunctive match by the flood's facing"
+                " channel: it needs feasibility_conjunctive = true and flood_steps > 0"
             )
 
     @property
@@ -282,6 +291,7 @@ class GridTransition(nn.Module):
         else:
             self.flood = Flood(c, cfg.flood_steps) if cfg.flood_steps else None
         self.from_reach = cfg.flood_from_reach
+        self.codebook: torch.Tensor | None = None  # see :meth:`snap_content`
         self.tables = tables if cfg.categorical_content else None  # phi's, shared
         if self.tables is not None:
             self.sizes = [t.num_embeddings for t in self.tables]
@@ -289,6 +299,28 @@ class GridTransition(nn.Module):
 
     def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.predict(latent, action)[0]
+
+    def snap_content(self, tables: nn.ModuleList, cells: torch.Tensor | None) -> None:
+        """From now on write each cell's predicted content as the nearest of the contents of
+        ``cells`` (int ``[N, 5]`` observation values), embedded by ``phi``'s ``tables``; ``None``
+        turns it off.
+
+        An inference-time projection for the content transition: its rolled content then stays
+        on the set of real cells' embeddings step after step, instead of drifting off it beyond
+        the 3 actions of the training rollouts (where the goal's pick-up was underrated).
+        """
+        if cells is None:
+            self.codebook = None
+            return
+        if not self.content_only:
+            raise ValueError("snap_content needs the content transition (content_transition)")
+        with torch.no_grad():
+            idx = cells.long()
+            codes = sum(
+                table.weight[idx[:, i].clamp(0, table.num_embeddings - 1), : self.content]
+                for i, table in enumerate(tables)
+            )
+        self.codebook = codes.detach().clone()
 
     def predict(
         self, latent: torch.Tensor, action: torch.Tensor
@@ -312,9 +344,20 @@ class GridTransition(nn.Module):
                 torch.einsum("bnhw,nk->bkhw", part.softmax(1), table.weight[:, :k].detach())
                 for part, table in zip(logits.split(self.sizes, 1), self.tables, strict=True)
             )
+        if self.codebook is not None:
+            y = snap(y, self.codebook)
         out = torch.cat([y, x[:, k:]], 1) if self.content_only else y
         start = x[:, -2:-1] if self.from_reach else None
         return with_flood(out, self.flood, out[:, :k] if k else None, start), logits
+
+
+def snap(content: torch.Tensor, codebook: torch.Tensor) -> torch.Tensor:
+    """Each cell of ``content [B, k, H, W]`` replaced by its nearest row of ``codebook [N, k]``."""
+    k, H, W = content.shape[1:]
+    flat = content.permute(0, 2, 3, 1).reshape(-1, k)
+    distance = (codebook * codebook).sum(-1) - 2 * flat @ codebook.T  # + |flat|^2, the same per row
+    nearest = codebook[distance.argmin(-1)]
+    return nearest.reshape(-1, H, W, k).permute(0, 3, 1, 2)
 
 
 class GridFeasibility(nn.Module):
@@ -345,6 +388,13 @@ class GridFeasibility(nn.Module):
     picked up, each judged by a term learned from other combinations. (The additive query let
     one strong word make up for a missing one: a red ball, or an unreachable key.) The MLP again
     reads only the pooled scores.
+
+    With ``feasibility_reach_gate`` (on the conjunctive query) each cell's product also has the
+    factor ``face(cell)``, the latent's last (flood) channel, detached: every action here acts on
+    an object next to a cell the agent can walk to (the labels' rule), so "can it be reached"
+    is read from the flood, not learned per word. Only the content match has to generalise to an
+    unseen combination (the red key); the ungated conjunctive query rated it 0.99 out of reach.
+    (The agent's own cell always has ``face = 1``: what it carries stays readable.)
     """
 
     def __init__(self, cfg: GridModelConfig) -> None:
@@ -359,6 +409,7 @@ class GridFeasibility(nn.Module):
         self.keys = nn.Linear(cfg.channels, hf) if cfg.feasibility_keys else nn.Identity()
         self.additive = cfg.feasibility_additive
         self.conjunctive = cfg.feasibility_conjunctive
+        self.reach_gate = cfg.feasibility_reach_gate
         if self.conjunctive:  # one match per word: applied to each word's embedding
             self.query: nn.Module = nn.Linear(cfg.word_dim, hf + self.heads)
         elif self.additive:
@@ -395,15 +446,24 @@ class GridFeasibility(nn.Module):
         return gamma, q[..., hf:].flatten(-2), mask.flatten(-2)
 
     def _conjoin(
-        self, scores: torch.Tensor, beta: torch.Tensor, mask: torch.Tensor
+        self,
+        scores: torch.Tensor,
+        beta: torch.Tensor,
+        mask: torch.Tensor,
+        keys: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """Per-word matches ``[..., cells, K * heads]`` -> pooled log-product ``[..., heads]``."""
+        """Per-word matches ``[..., cells, K * heads]`` -> pooled log-product ``[..., heads]``
+        (with the reach gate, ``keys [B, cells, C]`` give each cell's facing channel)."""
         x = scores + beta[..., None, :]
         # log sigmoid, written so that its ONNX graph stays finite (the exported LogSigmoid
         # underflows to log 0 for very negative x, and -inf * a padding mask of 0 is NaN)
         log_sigmoid = torch.clamp(x, max=0.0) - torch.log1p(torch.exp(-x.abs()))
         terms = log_sigmoid * mask[..., None, :]
         per_cell = terms.unflatten(-1, (-1, self.heads)).sum(-2)  # [..., cells, heads]
+        if self.reach_gate and keys is not None:
+            face = keys[..., -1].detach().clamp(min=GATE_FLOOR).log()  # [B, cells]
+            face = face[:, None, :, None] if per_cell.dim() == 4 else face[..., None]
+            per_cell = per_cell + face
         return per_cell.amax(dim=-2)
 
     def _decide(self, pooled: torch.Tensor, e: torch.Tensor | None) -> torch.Tensor:
@@ -418,7 +478,7 @@ class GridFeasibility(nn.Module):
         if self.conjunctive:
             gamma, beta, mask = self._word_terms(action)
             return self._decide(
-                self._conjoin(torch.bmm(keys, gamma.transpose(1, 2)), beta, mask), None
+                self._conjoin(torch.bmm(keys, gamma.transpose(1, 2)), beta, mask, keys), None
             )
         e, gamma, beta = self._condition(action)
         if isinstance(self.keys, nn.Identity):  # every head matches the whole latent cell
@@ -437,7 +497,7 @@ class GridFeasibility(nn.Module):
             gamma, beta, mask = self._word_terms(actions)  # [B, D, K * heads, width], ...
             scores = torch.bmm(keys, gamma.flatten(1, 2).transpose(1, 2))  # [B, cells, D * ...]
             scores = scores.unflatten(-1, (D, -1)).transpose(1, 2)  # [B, D, cells, K * heads]
-            return self._decide(self._conjoin(scores, beta, mask), None)
+            return self._decide(self._conjoin(scores, beta, mask, keys), None)
         e, gamma, beta = self._condition(actions)
         if isinstance(self.keys, nn.Identity):
             scores = torch.bmm(keys, gamma.reshape(B, D * self.heads, self.width).transpose(1, 2))

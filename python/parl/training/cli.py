@@ -54,12 +54,20 @@ def train_command(
 def export_command(
     checkpoint: Annotated[Path, typer.Argument(help="checkpoint written by parl train")],
     directory: Annotated[Path, typer.Argument(help="bundle directory to write")],
+    snap_content: Annotated[
+        bool,
+        typer.Option(
+            "--snap-content",
+            help="snap each rolled cell's content to the nearest real cell's embedding"
+            " (content-transition models)",
+        ),
+    ] = False,
 ) -> None:
     """Export a checkpoint to a bundle (encoder, feasibility, transition ONNX + manifest)."""
     from parl.training.export import export_checkpoint
 
     try:
-        out = export_checkpoint(checkpoint, directory)
+        out = export_checkpoint(checkpoint, directory, snap_content)
     except ParlError as exc:
         _fail(exc)
         return

@@ -36,6 +36,7 @@ class TrainConfig:
     feasibility_keys: bool = True  # per-pair key projection (False: heads match the latent)
     feasibility_additive: bool = False  # match scores linear in the words; MLP of scores only
     feasibility_conjunctive: bool = False  # a cell's match: product of per-word matches (AND)
+    feasibility_reach_gate: bool = False  # ... times the flood's facing channel (conjunctive)
     encoder_dilations: list[int] = field(default_factory=lambda: [1, 2, 4, 8, 1, 2, 4, 8])  # phi
     transition_dilations: list[int] = field(default_factory=lambda: [1, 2, 4, 8])  # T, one per word
     word_dim: int = 32  # action word embedding size

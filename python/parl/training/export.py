@@ -5,7 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import torch
 
+from parl.errors import InputError
 from parl.training.checkpoint import load_checkpoint, model_from_checkpoint
 
 #: Seeds of the held-out scenes the ONNX-vs-torch parity check runs on (collection uses 0..N).
@@ -21,14 +23,27 @@ def held_out_observations(setting: str, options: dict | None = None) -> np.ndarr
     return np.stack([env.reset(seed=s)[0] for s in PARITY_SEEDS]).astype(np.float32)
 
 
-def export_checkpoint(checkpoint: str | Path, directory: str | Path) -> Path:
-    """Write the bundle of ``checkpoint`` to ``directory`` (parity-checked) and return it."""
+def export_checkpoint(
+    checkpoint: str | Path, directory: str | Path, snap_content: bool = False
+) -> Path:
+    """Write the bundle of ``checkpoint`` to ``directory`` (parity-checked) and return it.
+
+    ``snap_content`` exports the transition with each rolled cell's content snapped to the
+    nearest embedding of a real cell (:meth:`parl.models.grid.GridTransition.snap_content`).
+    """
     from parl.envs.babyai import OBS_SHAPE
+    from parl.envs.babyai.observation import cell_values
     from parl.models.export import export_bundle
 
     ckpt = load_checkpoint(checkpoint)
     model, schema = model_from_checkpoint(ckpt, str(checkpoint))
     model.eval()
+    if snap_content:
+        try:
+            cells = torch.as_tensor(cell_values())
+            model.transition.snap_content(model.encoder.tables, cells)
+        except ValueError as exc:
+            raise InputError(f"{checkpoint}: cannot snap content: {exc}") from exc
     collection = ckpt.get("data", {}).get("collection", {})
     setting = collection.get("setting", "key-door")
     observations = held_out_observations(setting, collection.get("options"))
@@ -42,6 +57,7 @@ def export_checkpoint(checkpoint: str | Path, directory: str | Path) -> Path:
         "model_config": ckpt["model_config"],
         "config": ckpt.get("config"),
         "validation": last,
+        "snap_content": snap_content,
     }
     return export_bundle(
         directory,

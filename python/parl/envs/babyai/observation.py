@@ -18,12 +18,28 @@ environments return it as ``float32`` (the same values), the datasets store it a
 from __future__ import annotations
 
 import numpy as np
-from minigrid.core.constants import OBJECT_TO_IDX
+from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
 
 GRID_SIZE = 13
 OBS_SHAPE: tuple[int, int, int] = (GRID_SIZE, GRID_SIZE, 5)
 AGENT_IDX = OBJECT_TO_IDX["agent"]
 EMPTY_IDX = OBJECT_TO_IDX["empty"]
+
+
+def cell_values() -> np.ndarray:
+    """Every ``(type, colour, state, carried type, carried colour)`` a cell of these settings can
+    hold, ``uint8 [N, 5]``: empty, wall (grey), doors of each colour in each state, keys, balls and
+    boxes of each colour, the agent facing each way, each with nothing or any key, ball or box
+    carried. Combinations a split withholds are included: the list is of what the layout can
+    express, not of what a dataset shows."""
+    colours = range(len(COLOR_TO_IDX))
+    objects = [OBJECT_TO_IDX[t] for t in ("key", "ball", "box")]
+    cells = [(EMPTY_IDX, 0, 0), (OBJECT_TO_IDX["wall"], COLOR_TO_IDX["grey"], 0)]
+    cells += [(OBJECT_TO_IDX["door"], c, s) for c in colours for s in range(3)]
+    cells += [(t, c, 0) for t in objects for c in colours]
+    cells += [(AGENT_IDX, 0, d) for d in range(4)]
+    carried = [(0, 0)] + [(t, c) for t in objects for c in colours]
+    return np.array([(*cell, *held) for cell in cells for held in carried], dtype=np.uint8)
 
 
 def static_base(env) -> tuple[np.ndarray, list[tuple[int, int, int]]]:
