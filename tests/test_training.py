@@ -87,9 +87,13 @@ def test_loss_falls(tiny_dataset, tmp_path):
     assert ckpt["schema"]["vocabulary"][0] == "<pad>"
 
 
-def test_resume_continues_identically(tiny_dataset, tmp_path):
-    straight = load_checkpoint(train(tiny_config(tiny_dataset, tmp_path / "a")))
-    cfg = tiny_config(tiny_dataset, tmp_path / "b")
+@pytest.mark.parametrize("noise", [0.0, 0.1])
+def test_resume_continues_identically(tiny_dataset, tmp_path, noise):
+    """Also with ``rollout_noise``: its draws come from the batch's seeded generator."""
+    straight = load_checkpoint(
+        train(tiny_config(tiny_dataset, tmp_path / "a", rollout_noise=noise))
+    )
+    cfg = tiny_config(tiny_dataset, tmp_path / "b", rollout_noise=noise)
     first = load_checkpoint(train(cfg, stop_after=1))
     assert first["epoch"] == 1
     resumed = load_checkpoint(train(cfg, resume=True))
@@ -216,6 +220,34 @@ def test_a_conjunctive_query_model_trains_and_exports(tiny_dataset, tmp_path):
     assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4
     with pytest.raises(InputError, match="content_transition"):  # no content channels to snap
         export_checkpoint(last, tmp_path / "snapped", snap_content=True)
+
+
+def test_rollout_noise_perturbs_only_the_rolled_content_and_still_fits(tiny_dataset, tmp_path):
+    """``rollout_noise``: the noise lands on the content channels of the rolled latents, scaled
+    by their RMS (context and flood untouched), changes what is learned, and the model still fits
+    (validation, which rolls without noise, falls)."""
+    from parl.models.grid import GridModel, GridModelConfig
+    from parl.training.train import Rollout
+
+    model = GridModel(GridModelConfig(channels=8, content_channels=3, content_transition=True))
+    rollout = Rollout(model, 0.0, noise=0.5)
+    z = torch.randn(2, 13, 13, 8)
+    noise = torch.randn(2, 13, 13, 3)
+    out = rollout.perturb(z, noise)
+    torch.testing.assert_close(out[..., 3:], z[..., 3:], rtol=0, atol=0)
+    rms = z[..., :3].pow(2).flatten(1).mean(1).sqrt()
+    torch.testing.assert_close(out[..., :3] - z[..., :3], 0.5 * rms[:, None, None, None] * noise)
+    changes = dict(epochs=3, val_fraction=0.1, lr=1e-2, content_channels=3)
+    changes |= dict(content_transition=True, transition_dilations=[1, 1, 1, 1])
+    runs = {}
+    for noise_ in (0.0, 0.2):
+        cfg = tiny_config(tiny_dataset, tmp_path / f"n{noise_}", rollout_noise=noise_, **changes)
+        runs[noise_] = load_checkpoint(train(cfg))
+    h = runs[0.2]["history"]
+    assert h[-1]["val_loss"] < 0.8 * h[0]["val_loss"]
+    assert h[-1]["val_loss"] != runs[0.0]["history"][-1]["val_loss"]
+    with pytest.raises(InputError, match="rollout_noise"):
+        train(tiny_config(tiny_dataset, tmp_path / "bad", rollout_noise=-1.0))
 
 
 def test_withheld_combinations_are_never_labelled():

@@ -52,6 +52,7 @@ class TrainConfig:
     # loss
     max_suffix: int = 6  # roll the transition over at most this many actions (paper: 6)
     latent_weight: float = 1.0  # weight of the latent L2 term
+    rollout_noise: float = 0.0  # Gaussian noise x content RMS on each rolled latent (robust T)
     target_grad: bool = False  # let the L2 term's gradient reach phi(s') too (collapse-prone)
     focal_gamma: float = 2.0  # focal loss gamma (0 = binary cross-entropy)
     dense_actions: int = 8  # extra labelled actions per rolled state (0 = dataset labels only)

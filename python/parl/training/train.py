@@ -72,10 +72,25 @@ class Rollout(nn.Module):
     """The model rolled along a batch of suffixes; returns the loss terms and the logits."""
 
     def __init__(
-        self, model: GridModel, gamma: float, target_grad: bool = False, reach: bool = False
+        self,
+        model: GridModel,
+        gamma: float,
+        target_grad: bool = False,
+        reach: bool = False,
+        noise: float = 0.0,
     ) -> None:
         super().__init__()
         self.model, self.gamma, self.target_grad, self.reach = model, gamma, target_grad, reach
+        self.noise = noise  # rollout_noise: used when a batch carries "noise"
+
+    def perturb(self, z: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """``z`` with ``noise`` (standard normal ``[B, H, W, n]``) times ``rollout_noise`` times
+        the RMS of each sample's first ``n`` channels added to them (the content channels, or
+        every channel but the flood's)."""
+        n = noise.shape[-1]
+        part = z[..., :n]
+        rms = part.detach().pow(2).flatten(1).mean(1).sqrt()[:, None, None, None]
+        return torch.cat([part + self.noise * rms * noise, z[..., n:]], -1)
 
     def forward(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         enc, trans, feas = self.model.encoder, self.model.transition, self.model.feasibility
@@ -103,6 +118,8 @@ class Rollout(nn.Module):
                 category_err.append(category_loss(logits, b["states"][:, i + 1], trans.sizes))
             target = targets[:, i + 1] if self.target_grad else targets[:, i + 1].detach()
             latent_err.append((z - target).pow(2).flatten(1).mean(1))
+            if "noise" in b:
+                z = self.perturb(z, b["noise"][:, i])
         out: dict[str, torch.Tensor] = {}
         lat_mask = b["state_mask"][:, 1:].float()
         out["latent_sum"] = (torch.stack(latent_err, 1) * lat_mask).sum()
@@ -294,7 +311,12 @@ def train_model(
     model = GridModel(mcfg)
     if cfg.reach_weight and not cfg.flood_steps:
         raise InputError("reach_weight needs the flood channels (flood_steps > 0)")
-    rollout = Rollout(model, cfg.focal_gamma, cfg.target_grad, cfg.reach_weight > 0)
+    if cfg.rollout_noise < 0:
+        raise InputError(f"rollout_noise must be >= 0, got {cfg.rollout_noise}")
+    rollout = Rollout(
+        model, cfg.focal_gamma, cfg.target_grad, cfg.reach_weight > 0, cfg.rollout_noise
+    )
+    noised = mcfg.content_channels or mcfg.channels - (2 if mcfg.flood_steps else 0)
     net: nn.Module = nn.parallel.DistributedDataParallel(rollout) if world > 1 else rollout
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     B = cfg.batch_size
@@ -342,7 +364,11 @@ def train_model(
         for step in bar:
             rows = mine[step * B : (step + 1) * B]
             batch = make_batch(data, rows, rng, cfg.max_suffix, cfg.dense_actions, choices=choices)
-            out = net(to_tensors(batch))
+            b = to_tensors(batch)
+            if cfg.rollout_noise:  # drawn from the batch's generator: resumes identically
+                shape = (*batch.step_mask.shape, *mcfg.grid, noised)
+                b["noise"] = torch.as_tensor(rng.standard_normal(shape, dtype=np.float32))
+            out = net(b)
             loss = combine(out, cfg)
             opt.zero_grad(set_to_none=True)
             loss.backward()
