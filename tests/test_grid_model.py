@@ -63,17 +63,22 @@ QUERIES = [  # feasibility_keys, feasibility_additive, feasibility_conjunctive, 
 ]
 
 
-@pytest.mark.parametrize("keys,additive,conjunctive,gate", QUERIES)
-def test_scoring_many_actions_at_once_equals_scoring_each(keys, additive, conjunctive, gate):
-    """Training's batched dense scoring is the exported per-pair head, action by action."""
-    torch.manual_seed(0)
-    query = dict(
+def query_config(keys: bool, additive: bool, conjunctive: bool, gate: bool) -> GridModelConfig:
+    """:data:`CFG` with one of the :data:`QUERIES`."""
+    return replace(
+        CFG,
         feasibility_keys=keys,
         feasibility_additive=additive,
         feasibility_conjunctive=conjunctive,
         feasibility_reach_gate=gate,
     )
-    model = GridModel(replace(CFG, **query)).eval()
+
+
+@pytest.mark.parametrize("keys,additive,conjunctive,gate", QUERIES)
+def test_scoring_many_actions_at_once_equals_scoring_each(keys, additive, conjunctive, gate):
+    """Training's batched dense scoring is the exported per-pair head, action by action."""
+    torch.manual_seed(0)
+    model = GridModel(query_config(keys, additive, conjunctive, gate)).eval()
     with torch.no_grad():
         z = model.encoder(torch.as_tensor(observations(n=3)))
         keys_ = model.feasibility.project(z)
@@ -194,14 +199,8 @@ def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys, conjunctive
 def test_per_pair_graph_folds_the_key_projection_exactly():
     """The exported per-pair logits equal projecting every cell first, with and without keys."""
     torch.manual_seed(0)
-    for keys, additive, conjunctive, gate in QUERIES:
-        query = dict(
-            feasibility_keys=keys,
-            feasibility_additive=additive,
-            feasibility_conjunctive=conjunctive,
-            feasibility_reach_gate=gate,
-        )
-        model = GridModel(replace(CFG, **query)).eval()
+    for query in QUERIES:
+        model = GridModel(query_config(*query)).eval()
         with torch.no_grad():
             z = model.encoder(torch.as_tensor(observations(n=4)))
             actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:4]))
