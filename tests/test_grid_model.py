@@ -433,7 +433,7 @@ def test_snapped_content_is_the_nearest_real_cell_and_leaves_real_cells_as_they_
     with torch.no_grad():
         z = model.encoder(obs)
         raw = model.transition(z, actions)
-        model.transition.snap_content(model.encoder.tables, cells)
+        model.transition.snap_content(model.encoder, cells)
         codes = model.transition.codebook
         assert codes is not None and codes.shape == (len(cells), 3)
         kept = snap(z[..., :3].permute(0, 3, 1, 2), codes).permute(0, 2, 3, 1)
@@ -448,7 +448,7 @@ def test_snapped_content_is_the_nearest_real_cell_and_leaves_real_cells_as_they_
     torch.testing.assert_close(snapped[..., 3:-2], z[..., 3:-2], rtol=0, atol=0)  # context kept
     plain = GridModel(CFG)
     with pytest.raises(ValueError, match="content_transition"):
-        plain.transition.snap_content(plain.encoder.tables, cells)
+        plain.transition.snap_content(plain.encoder, cells)
 
 
 def test_a_categorical_content_transition_writes_the_embedding_of_the_cells_it_predicts():

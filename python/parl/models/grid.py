@@ -198,13 +198,17 @@ class GridEncoder(nn.Module):
         self.agent_start = cfg.agent_start
         self.context = (self.content, c - (2 if self.flood is not None else 0))  # [lo, hi)
 
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        idx = observation.long()
-        x = sum(
+    def embed(self, idx: torch.Tensor) -> torch.Tensor:
+        """Cell values ``[..., channels]`` (int) -> each cell's own embedding ``[..., C]``, the
+        sum of one table row per observation channel."""
+        return sum(
             table(idx[..., i].clamp(0, table.num_embeddings - 1))
             for i, table in enumerate(self.tables)
         )
-        x = x.permute(0, 3, 1, 2)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        idx = observation.long()
+        x = self.embed(idx).permute(0, 3, 1, 2)
         h = x + self.out(torch.relu(self.blocks(x)))
         if self.context_norm:
             h = self._normalise_context(h)
@@ -300,10 +304,10 @@ class GridTransition(nn.Module):
     def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.predict(latent, action)[0]
 
-    def snap_content(self, tables: nn.ModuleList, cells: torch.Tensor | None) -> None:
+    def snap_content(self, encoder: GridEncoder, cells: torch.Tensor | None) -> None:
         """From now on write each cell's predicted content as the nearest of the contents of
-        ``cells`` (int ``[N, 5]`` observation values), embedded by ``phi``'s ``tables``; ``None``
-        turns it off.
+        ``cells`` (int ``[N, 5]`` observation values), embedded by ``encoder`` (``phi``);
+        ``None`` turns it off.
 
         An inference-time projection for the content transition: its rolled content then stays
         on the set of real cells' embeddings step after step, instead of drifting off it beyond
@@ -315,12 +319,7 @@ class GridTransition(nn.Module):
         if not self.content_only:
             raise ValueError("snap_content needs the content transition (content_transition)")
         with torch.no_grad():
-            idx = cells.long()
-            codes = sum(
-                table.weight[idx[:, i].clamp(0, table.num_embeddings - 1), : self.content]
-                for i, table in enumerate(tables)
-            )
-        self.codebook = codes.detach().clone()
+            self.codebook = encoder.embed(cells.long())[:, : self.content].clone()
 
     def predict(
         self, latent: torch.Tensor, action: torch.Tensor

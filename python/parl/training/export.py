@@ -41,7 +41,7 @@ def export_checkpoint(
     if snap_content:
         try:
             cells = torch.as_tensor(cell_values())
-            model.transition.snap_content(model.encoder.tables, cells)
+            model.transition.snap_content(model.encoder, cells)
         except ValueError as exc:
             raise InputError(f"{checkpoint}: cannot snap content: {exc}") from exc
     collection = ckpt.get("data", {}).get("collection", {})
