@@ -451,6 +451,35 @@ def test_snapped_content_is_the_nearest_real_cell_and_leaves_real_cells_as_they_
         plain.transition.snap_content(plain.encoder, cells)
 
 
+def test_a_snapping_margin_snaps_only_the_cells_near_one_real_cell():
+    """``snap_content(..., margin)``: a cell closer to its nearest code than ``margin`` times the
+    runner-up takes that code, any other keeps T's blend; ``margin = 1`` snaps every cell; a
+    margin outside (0, 1] is refused."""
+    from parl.envs.babyai.observation import cell_values
+
+    EXACT = "donot_use_mm_for_euclid_dist"
+    torch.manual_seed(0)
+    model = GridModel(replace(CFG, content_channels=3, content_transition=True)).eval()
+    cells = torch.as_tensor(cell_values())
+    obs = torch.as_tensor(observations("all-objects", 3))
+    actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:3]))
+    with torch.no_grad():
+        z = model.encoder(obs)
+        raw = model.transition(z, actions)[..., :3].reshape(-1, 3)
+        model.transition.snap_content(model.encoder, cells, margin=0.5)
+        codes = model.transition.codebook
+        assert codes is not None
+        out = model.transition(z, actions)[..., :3].reshape(-1, 3)
+    d = torch.cdist(raw, codes, compute_mode=EXACT).topk(2, largest=False)
+    sure = d.values[:, 0] < 0.5 * d.values[:, 1]
+    assert 0 < int(sure.sum()) < len(sure)  # both kinds of cell occur
+    torch.testing.assert_close(out[sure], codes[d.indices[sure, 0]], rtol=0, atol=1e-5)
+    torch.testing.assert_close(out[~sure], raw[~sure], rtol=0, atol=1e-6)
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="margin"):
+            model.transition.snap_content(model.encoder, cells, margin=bad)
+
+
 def test_a_categorical_content_transition_writes_the_embedding_of_the_cells_it_predicts():
     """``categorical_content``: T's content is the expected embedding under its index logits;
     logits certain of one (type, colour, state, carried) give exactly that cell's embedding."""

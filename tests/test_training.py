@@ -281,8 +281,10 @@ def test_a_content_channel_model_trains_and_exports(tiny_dataset, tmp_path):
     assert recorded["feasibility_additive"] and recorded["context_norm"]
     assert recorded["categorical_content"] and recorded["flood_from_reach"]
     assert recorded["agent_start"]
-    for snap in (False, True):
-        bundle = export_checkpoint(last, tmp_path / f"bundle-{snap}", snap_content=snap)
+    for snap, margin in ((False, 1.0), (True, 1.0), (True, 0.5)):
+        out = tmp_path / f"bundle-{snap}-{margin}"
+        bundle = export_checkpoint(last, out, snap_content=snap, snap_margin=margin)
         manifest = json.loads((bundle / "manifest.json").read_text())
         assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4
         assert manifest["training"]["snap_content"] is snap
+        assert manifest["training"]["snap_margin"] == (margin if snap else None)

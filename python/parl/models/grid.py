@@ -296,6 +296,7 @@ class GridTransition(nn.Module):
             self.flood = Flood(c, cfg.flood_steps) if cfg.flood_steps else None
         self.from_reach = cfg.flood_from_reach
         self.codebook: torch.Tensor | None = None  # see :meth:`snap_content`
+        self.margin = 1.0
         self.tables = tables if cfg.categorical_content else None  # phi's, shared
         if self.tables is not None:
             self.sizes = [t.num_embeddings for t in self.tables]
@@ -304,18 +305,26 @@ class GridTransition(nn.Module):
     def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.predict(latent, action)[0]
 
-    def snap_content(self, encoder: GridEncoder, cells: torch.Tensor | None) -> None:
+    def snap_content(
+        self, encoder: GridEncoder, cells: torch.Tensor | None, margin: float = 1.0
+    ) -> None:
         """From now on write each cell's predicted content as the nearest of the contents of
-        ``cells`` (int ``[N, 5]`` observation values), embedded by ``encoder`` (``phi``);
+        ``cells`` (int ``[N, 5]`` observation values), embedded by ``encoder`` (``phi``), where
+        that nearest is closer than ``margin`` times the runner-up (``1`` snaps every cell);
         ``None`` turns it off.
 
         An inference-time projection for the content transition: its rolled content then stays
         on the set of real cells' embeddings step after step, instead of drifting off it beyond
-        the 3 actions of the training rollouts (where the goal's pick-up was underrated).
+        the 3 actions of the training rollouts (where the goal's pick-up was underrated). With
+        ``margin < 1`` a cell between two codes (one an action is changing, often) keeps T's
+        blend instead of committing to one of them.
         """
         if cells is None:
             self.codebook = None
             return
+        if not 0.0 < margin <= 1.0:
+            raise ValueError(f"the snapping margin must be in (0, 1], got {margin}")
+        self.margin = margin
         if not self.content_only:
             raise ValueError("snap_content needs the content transition (content_transition)")
         with torch.no_grad():
@@ -344,18 +353,23 @@ class GridTransition(nn.Module):
                 for part, table in zip(logits.split(self.sizes, 1), self.tables, strict=True)
             )
         if self.codebook is not None:
-            y = snap(y, self.codebook)
+            y = snap(y, self.codebook, self.margin)
         out = torch.cat([y, x[:, k:]], 1) if self.content_only else y
         start = x[:, -2:-1] if self.from_reach else None
         return with_flood(out, self.flood, out[:, :k] if k else None, start), logits
 
 
-def snap(content: torch.Tensor, codebook: torch.Tensor) -> torch.Tensor:
-    """Each cell of ``content [B, k, H, W]`` replaced by its nearest row of ``codebook [N, k]``."""
+def snap(content: torch.Tensor, codebook: torch.Tensor, margin: float = 1.0) -> torch.Tensor:
+    """Each cell of ``content [B, k, H, W]`` replaced by its nearest row of ``codebook [N, k]``
+    where that row is closer than ``margin`` times the second nearest (every cell at ``1``)."""
     k, H, W = content.shape[1:]
     flat = content.permute(0, 2, 3, 1).reshape(-1, k)
-    distance = (codebook * codebook).sum(-1) - 2 * flat @ codebook.T  # + |flat|^2, the same per row
-    nearest = codebook[distance.argmin(-1)]
+    sq = (codebook * codebook).sum(-1) - 2 * flat @ codebook.T + (flat * flat).sum(-1, keepdim=True)
+    two = torch.topk(sq, 2, dim=-1, largest=False)
+    nearest = codebook[two.indices[:, 0]]
+    if margin < 1.0:  # squared distances: d1 < m d2  <=>  d1^2 < m^2 d2^2
+        sure = two.values[:, :1] < margin * margin * two.values[:, 1:]
+        nearest = torch.where(sure, nearest, flat)
     return nearest.reshape(-1, H, W, k).permute(0, 3, 1, 2)
 
 

@@ -62,12 +62,19 @@ def export_command(
             " (content-transition models)",
         ),
     ] = False,
+    snap_margin: Annotated[
+        float,
+        typer.Option(
+            help="with --snap-content, snap a cell only where its nearest real cell is closer"
+            " than this times the runner-up (1 snaps every cell)",
+        ),
+    ] = 1.0,
 ) -> None:
     """Export a checkpoint to a bundle (encoder, feasibility, transition ONNX + manifest)."""
     from parl.training.export import export_checkpoint
 
     try:
-        out = export_checkpoint(checkpoint, directory, snap_content)
+        out = export_checkpoint(checkpoint, directory, snap_content, snap_margin)
     except ParlError as exc:
         _fail(exc)
         return

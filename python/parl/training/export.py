@@ -24,12 +24,16 @@ def held_out_observations(setting: str, options: dict | None = None) -> np.ndarr
 
 
 def export_checkpoint(
-    checkpoint: str | Path, directory: str | Path, snap_content: bool = False
+    checkpoint: str | Path,
+    directory: str | Path,
+    snap_content: bool = False,
+    snap_margin: float = 1.0,
 ) -> Path:
     """Write the bundle of ``checkpoint`` to ``directory`` (parity-checked) and return it.
 
     ``snap_content`` exports the transition with each rolled cell's content snapped to the
-    nearest embedding of a real cell (:meth:`parl.models.grid.GridTransition.snap_content`).
+    nearest embedding of a real cell (:meth:`parl.models.grid.GridTransition.snap_content`),
+    where it is closer than ``snap_margin`` times the runner-up.
     """
     from parl.envs.babyai import OBS_SHAPE
     from parl.envs.babyai.observation import cell_values
@@ -41,7 +45,7 @@ def export_checkpoint(
     if snap_content:
         try:
             cells = torch.as_tensor(cell_values())
-            model.transition.snap_content(model.encoder, cells)
+            model.transition.snap_content(model.encoder, cells, snap_margin)
         except ValueError as exc:
             raise InputError(f"{checkpoint}: cannot snap content: {exc}") from exc
     collection = ckpt.get("data", {}).get("collection", {})
@@ -58,6 +62,7 @@ def export_checkpoint(
         "config": ckpt.get("config"),
         "validation": last,
         "snap_content": snap_content,
+        "snap_margin": snap_margin if snap_content else None,
     }
     return export_bundle(
         directory,
