@@ -65,6 +65,8 @@ def test_bad_search_settings(planner) -> None:
         planner.plan(obs(planner), goal, beam_width=0)
     with pytest.raises(InputError, match="horizon must be at least 1"):
         planner.plan(obs(planner), goal, horizon=0)
+    with pytest.raises(InputError, match="transition_batch must be at least 1"):
+        planner.plan(obs(planner), goal, transition_batch=0)
     with pytest.raises(InputError, match="unknown search settings"):
         planner.plan(obs(planner), goal, beam=3)
 

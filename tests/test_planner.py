@@ -47,6 +47,7 @@ def test_rust_matches_the_reference_on_50_roots(kind, fixture_bundles) -> None:
             "beam_width": int(rng.choice([1, 4, 8])),
             "horizon": int(rng.choice([2, 3, 4])) if kind == "object" else int(rng.choice([3, 5])),
             "max_batch": int(rng.choice([64, 256])),
+            "transition_batch": int(rng.choice([1, 3, 256])),
             "accept_threshold": float(rng.choice([0.3, 0.6, 0.95])),
             "exhaustive": bool(i % 2),
             "dedupe": bool(i % 3 == 0),
@@ -59,6 +60,7 @@ def test_rust_matches_the_reference_on_50_roots(kind, fixture_bundles) -> None:
         assert abs(ours.score - ref.score) <= 1e-5
         assert ours.stats["evaluations"] == ref.evaluations
         assert ours.stats["transitions"] <= ref.transitions
+        assert max(ours.stats["transition_batches"], default=0) <= settings["transition_batch"]
         found += ours.found
     assert found > 25
 

@@ -11,6 +11,7 @@ class _Settings(TypedDict):
     beam_width: int
     horizon: int
     max_batch: int
+    transition_batch: int
     accept_threshold: float
     exhaustive: bool
     dedupe: bool

@@ -25,7 +25,9 @@ class SearchSettings:
     horizon: int = 8
     """Maximum plan length in abstract actions."""
     max_batch: int = 256
-    """Most (state, action) pairs per model call."""
+    """Most (state, action) pairs per feasibility call."""
+    transition_batch: int = 256
+    """Most states per transition call (small batches suit a snapped transition)."""
     accept_threshold: float = 0.5
     """Plans scoring at least this are accepted, shortest first."""
     exhaustive: bool = False
@@ -38,6 +40,7 @@ class SearchSettings:
             "beam_width": int(self.beam_width),
             "horizon": int(self.horizon),
             "max_batch": int(self.max_batch),
+            "transition_batch": int(self.transition_batch),
             "accept_threshold": float(self.accept_threshold),
             "exhaustive": bool(self.exhaustive),
             "dedupe": bool(self.dedupe),

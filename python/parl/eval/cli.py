@@ -21,6 +21,10 @@ RESULTS = Path("results/babyai")
 DedupeOption = Annotated[
     bool, typer.Option(help="merge beam nodes with the same feasibility signature")
 ]
+TransitionBatchOption = Annotated[
+    int,
+    typer.Option(help="most states per transition call (a snapped transition prefers about 4)"),
+]
 
 
 def _print_summary(name: str, s: dict) -> None:
@@ -53,7 +57,8 @@ def run_command(
     beam: Annotated[int, typer.Option(help="beam width")] = 16,
     horizon: Annotated[int, typer.Option(help="most abstract actions per plan")] = 8,
     threshold: Annotated[float, typer.Option(help="accept threshold")] = 0.5,
-    max_batch: Annotated[int, typer.Option(help="most pairs per model call")] = 256,
+    max_batch: Annotated[int, typer.Option(help="most pairs per feasibility call")] = 256,
+    transition_batch: TransitionBatchOption = 256,
     threads: Annotated[int, typer.Option(help="inference threads")] = 1,
     dedupe: DedupeOption = False,
     reference: Annotated[
@@ -95,6 +100,7 @@ def run_command(
             beam_width=beam,
             horizon=horizon,
             max_batch=max_batch,
+            transition_batch=transition_batch,
             accept_threshold=threshold,
             dedupe=dedupe,
         )
@@ -192,6 +198,7 @@ def sweep_command(
     seed: Annotated[int | None, typer.Option(help="first validation seed")] = None,
     threads: Annotated[int, typer.Option(help="inference threads")] = 1,
     dedupe: DedupeOption = False,
+    transition_batch: TransitionBatchOption = 256,
     out: Annotated[Path | None, typer.Option(help="JSON file to append the rows to")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
@@ -208,6 +215,7 @@ def sweep_command(
         seed=VALIDATION_SEED if seed is None else seed,
         threads=threads,
         dedupe=dedupe,
+        transition_batch=transition_batch,
         progress=progress,
     )
     for r in rows:

@@ -29,6 +29,7 @@ def sweep(
     seed: int = VALIDATION_SEED,
     threads: int = 1,
     dedupe: bool = False,
+    transition_batch: int = 256,
     progress: bool = True,
 ) -> list[dict[str, Any]]:
     """One row per (beam, horizon, threshold): success rate, failure kinds, planning ms."""
@@ -43,7 +44,11 @@ def sweep(
     rows = []
     for beam, horizon, threshold in itertools.product(beams, horizons, thresholds):
         search = SearchSettings(
-            beam_width=beam, horizon=horizon, accept_threshold=threshold, dedupe=dedupe
+            beam_width=beam,
+            horizon=horizon,
+            accept_threshold=threshold,
+            dedupe=dedupe,
+            transition_batch=transition_batch,
         )
         result = evaluate_setting(
             setting,
@@ -60,6 +65,7 @@ def sweep(
                 "horizon": horizon,
                 "accept_threshold": threshold,
                 "dedupe": dedupe,
+                "transition_batch": transition_batch,
                 "threads": threads,
                 "tasks": s["tasks"],
                 "success_rate": s["success_rate"],

@@ -82,6 +82,7 @@ def reference_plan(
     beam_width: int = 16,
     horizon: int = 8,
     max_batch: int = 256,
+    transition_batch: int = 256,
     accept_threshold: float = 0.5,
     exhaustive: bool = False,
     dedupe: bool = False,
@@ -104,7 +105,7 @@ def reference_plan(
         evaluations += len(pairs)
         last = depth == horizon
         if not last:  # eager: every child rolled forward before pruning
-            nexts = _chunked(transition, latents, actions, masks, max_batch)
+            nexts = _chunked(transition, latents, actions, masks, transition_batch)
             transitions += len(pairs)
         duplicate = _duplicates(beam, pairs, feas, num_actions, closed) if dedupe else None
         children = []

@@ -16,6 +16,7 @@ fn config() -> SearchConfig {
         beam_width: 32,
         horizon: 6,
         max_batch: 256,
+        transition_batch: 256,
         accept_threshold: 0.5,
         exhaustive: true,
         dedupe: false,

@@ -1,7 +1,7 @@
 //! Beam search over the abstract action space with min-feasibility scoring.
 //!
 //! At each depth every (beam node, action) pair is scored by the feasibility model, in batches of
-//! at most `max_batch`; a child's score is `min(parent score, feasibility)`. A child whose action
+//! at most `max_batch` (transitions in batches of at most `transition_batch`); a child's score is `min(parent score, feasibility)`. A child whose action
 //! satisfies the goal is a finished candidate; of the others the best `beam_width` survive, and
 //! only they are rolled forward by the transition model. Ties break by (parent's beam position,
 //! action index). The result is the best finished plan: among those scoring at least
@@ -25,8 +25,12 @@ pub struct SearchConfig {
     pub beam_width: usize,
     /// Maximum plan length.
     pub horizon: usize,
-    /// Most pairs per model call.
+    /// Most pairs per feasibility call.
     pub max_batch: usize,
+    /// Most states per transition call. A transition graph with a large per-cell intermediate
+    /// (a snapped content's distances to every real cell) runs several times faster per state
+    /// on small batches that stay in cache.
+    pub transition_batch: usize,
     /// Plans scoring at least this are accepted, shortest first.
     pub accept_threshold: f32,
     /// Expand every depth up to the horizon even when no deeper plan can change the result
@@ -45,6 +49,7 @@ impl Default for SearchConfig {
             beam_width: 16,
             horizon: 8,
             max_batch: 256,
+            transition_batch: 256,
             accept_threshold: 0.5,
             exhaustive: false,
             dedupe: false,
@@ -63,6 +68,11 @@ impl SearchConfig {
         }
         if self.max_batch == 0 {
             return Err(Error::Input("max_batch must be at least 1, got 0".into()));
+        }
+        if self.transition_batch == 0 {
+            return Err(Error::Input(
+                "transition_batch must be at least 1, got 0".into(),
+            ));
         }
         if !(0.0..=1.0).contains(&self.accept_threshold) {
             return Err(Error::Input(format!(
@@ -318,7 +328,7 @@ pub fn plan_batch(
         .iter()
         .map(|q| Search::new(*q, num_actions))
         .collect();
-    let mut batcher = Batcher::new(latent_len, k, config.max_batch);
+    let mut batcher = Batcher::new(latent_len, k);
     let all_actions: Vec<u32> = (0..num_actions as u32).collect();
 
     for depth in 1..=config.horizon {
@@ -342,7 +352,14 @@ pub fn plan_batch(
         if pairs.is_empty() {
             break;
         }
-        let mut feas = batcher.run(model, Kind::Feasibility, &pairs, &mut searches, token_table)?;
+        let mut feas = batcher.run(
+            model,
+            Kind::Feasibility,
+            config.max_batch,
+            &pairs,
+            &mut searches,
+            token_table,
+        )?;
         for (f, pair) in feas.iter_mut().zip(&pairs) {
             *f = probability(*f, pair.action)?;
         }
@@ -435,7 +452,14 @@ pub fn plan_batch(
 
         // Roll only the survivors forward.
         let refs: Vec<PairRef> = survivors.iter().map(|s| s.0).collect();
-        let next = batcher.run(model, Kind::Transition, &refs, &mut searches, token_table)?;
+        let next = batcher.run(
+            model,
+            Kind::Transition,
+            config.transition_batch,
+            &refs,
+            &mut searches,
+            token_table,
+        )?;
         let mut offset = 0;
         for (si, s) in searches.iter_mut().enumerate() {
             let mine: Vec<usize> = (offset..survivors.len())
@@ -510,34 +534,34 @@ enum Kind {
     Transition,
 }
 
-/// Packs pairs into model batches of at most `max_batch`, reusing its buffers.
+/// Packs pairs into model batches of a given most size, reusing its buffers.
 struct Batcher {
     latent_len: usize,
     k: usize,
-    max_batch: usize,
     latents: Vec<f32>,
     masks: Vec<bool>,
     actions: Vec<i64>,
 }
 
 impl Batcher {
-    fn new(latent_len: usize, k: usize, max_batch: usize) -> Self {
+    fn new(latent_len: usize, k: usize) -> Self {
         Self {
             latent_len,
             k,
-            max_batch,
             latents: Vec::new(),
             masks: Vec::new(),
             actions: Vec::new(),
         }
     }
 
-    /// Evaluate `pairs` (grouped by search, in order) and return the outputs in the same order:
-    /// one feasibility each, or `latent_len` values each.
+    /// Evaluate `pairs` (grouped by search, in order) in calls of at most `max_batch` and
+    /// return the outputs in the same order: one feasibility each, or `latent_len` values each.
+    #[allow(clippy::too_many_arguments)]
     fn run(
         &mut self,
         model: &dyn Model,
         kind: Kind,
+        max_batch: usize,
         pairs: &[PairRef],
         searches: &mut [Search<'_>],
         token_table: &[i64],
@@ -548,7 +572,7 @@ impl Batcher {
             self.latent_len
         };
         let mut out = Vec::with_capacity(pairs.len() * width);
-        for chunk in pairs.chunks(self.max_batch) {
+        for chunk in pairs.chunks(max_batch) {
             self.latents.clear();
             self.masks.clear();
             self.actions.clear();

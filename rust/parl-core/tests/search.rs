@@ -247,6 +247,7 @@ fn plan_batch_equals_plans_made_one_by_one() {
         .collect();
     let cfg = SearchConfig {
         max_batch: 100,
+        transition_batch: 5,
         accept_threshold: 0.97,
         ..config(6, 4)
     };
@@ -264,6 +265,28 @@ fn plan_batch_equals_plans_made_one_by_one() {
             .iter()
             .all(|p| p.stats.feasibility_batches.iter().all(|&b| b <= 100))
     );
+    let transition_batches: Vec<usize> = together
+        .iter()
+        .flat_map(|p| p.stats.transition_batches.iter().copied())
+        .collect();
+    assert!(transition_batches.iter().all(|&b| b <= 5));
+    assert!(
+        transition_batches.contains(&5),
+        "full batches of 5: {transition_batches:?}"
+    );
+    let wide = plan_batch(
+        &model,
+        schema.token_table(),
+        &SearchConfig {
+            transition_batch: 256,
+            ..cfg.clone()
+        },
+        &queries,
+    )
+    .unwrap();
+    for (a, b) in together.iter().zip(&wide) {
+        assert_eq!((&a.actions, &a.scores), (&b.actions, &b.scores)); // batching changes nothing else
+    }
 }
 
 #[test]
@@ -315,6 +338,13 @@ fn bad_settings_and_models_are_errors() {
                 ..config(4, 4)
             },
             "max_batch",
+        ),
+        (
+            SearchConfig {
+                transition_batch: 0,
+                ..config(4, 4)
+            },
+            "transition_batch",
         ),
         (
             SearchConfig {
