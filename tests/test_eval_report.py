@@ -80,6 +80,8 @@ def test_eval_run_cli_oracle_and_bundle(tmp_path: Path, babyai_bundle: Path) -> 
             "4",
             "--horizon",
             "3",
+            "--transition-batch",
+            "3",
             "--reference",
             "--out",
             str(tmp_path),
@@ -89,8 +91,11 @@ def test_eval_run_cli_oracle_and_bundle(tmp_path: Path, babyai_bundle: Path) -> 
     assert res.exit_code == 0, res.output
     data = json.loads((tmp_path / "success-all-objects-red-key.json").read_text())
     assert data["search"]["beam_width"] == 4 and data["search"]["horizon"] == 3
+    assert data["search"]["transition_batch"] == 3
     assert data["summary"]["reference_compared"] == data["summary"]["reference_identical"]
-    assert "All-Objects (novel combination: red key)" in (tmp_path / "results.md").read_text()
+    table = (tmp_path / "results.md").read_text()
+    assert "All-Objects (novel combination: red key)" in table
+    assert "beam 4, horizon 3, threshold 0.5, transition batch 3" in table
 
 
 def test_eval_run_refuses_another_domain(tmp_path: Path, object_bundle: Path) -> None:

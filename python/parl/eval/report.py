@@ -63,6 +63,11 @@ def success_table(results: list[dict[str, Any]]) -> str:
             f"beam {q['beam_width']}, horizon {q['horizon']}, threshold {q['accept_threshold']}"
             + (", dedupe" if q.get("dedupe") else "")
             + (f", {q['threads']} threads" if q.get("threads", 1) > 1 else "")
+            + (
+                f", transition batch {q['transition_batch']}"
+                if q.get("transition_batch", 256) != 256
+                else ""
+            )
             if "beam_width" in q
             else r["source"]
         )
