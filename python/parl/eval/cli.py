@@ -23,7 +23,7 @@ DedupeOption = Annotated[
 ]
 TransitionBatchOption = Annotated[
     int,
-    typer.Option(help="most states per transition call (a snapped transition prefers about 4)"),
+    typer.Option(help="most states per transition call (a snapped transition prefers about 2)"),
 ]
 
 

@@ -324,9 +324,9 @@ class GridTransition(nn.Module):
             return
         if not 0.0 < margin <= 1.0:
             raise ValueError(f"the snapping margin must be in (0, 1], got {margin}")
-        self.margin = margin
         if not self.content_only:
             raise ValueError("snap_content needs the content transition (content_transition)")
+        self.margin = margin
         with torch.no_grad():
             self.codebook = encoder.embed(cells.long())[:, : self.content].clone()
 
@@ -364,12 +364,13 @@ def snap(content: torch.Tensor, codebook: torch.Tensor, margin: float = 1.0) -> 
     where that row is closer than ``margin`` times the second nearest (every cell at ``1``)."""
     k, H, W = content.shape[1:]
     flat = content.permute(0, 2, 3, 1).reshape(-1, k)
-    sq = (codebook * codebook).sum(-1) - 2 * flat @ codebook.T + (flat * flat).sum(-1, keepdim=True)
-    two = torch.topk(sq, 2, dim=-1, largest=False)
-    nearest = codebook[two.indices[:, 0]]
-    if margin < 1.0:  # squared distances: d1 < m d2  <=>  d1^2 < m^2 d2^2
+    distance = (codebook * codebook).sum(-1) - 2 * flat @ codebook.T  # + |flat|^2, the same per row
+    if margin >= 1.0:
+        nearest = codebook[distance.argmin(-1)]
+    else:  # squared distances: d1 < m d2  <=>  d1^2 < m^2 d2^2
+        two = torch.topk(distance + (flat * flat).sum(-1, keepdim=True), 2, dim=-1, largest=False)
         sure = two.values[:, :1] < margin * margin * two.values[:, 1:]
-        nearest = torch.where(sure, nearest, flat)
+        nearest = torch.where(sure, codebook[two.indices[:, 0]], flat)
     return nearest.reshape(-1, H, W, k).permute(0, 3, 1, 2)
 
 

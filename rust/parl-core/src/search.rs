@@ -1,12 +1,14 @@
 //! Beam search over the abstract action space with min-feasibility scoring.
 //!
 //! At each depth every (beam node, action) pair is scored by the feasibility model, in batches of
-//! at most `max_batch` (transitions in batches of at most `transition_batch`); a child's score is `min(parent score, feasibility)`. A child whose action
+//! at most `max_batch`; a child's score is `min(parent score, feasibility)`. A child whose action
 //! satisfies the goal is a finished candidate; of the others the best `beam_width` survive, and
-//! only they are rolled forward by the transition model. Ties break by (parent's beam position,
-//! action index). The result is the best finished plan: among those scoring at least
-//! `accept_threshold` the shortest (then the highest score), otherwise the highest score (then
-//! the shortest). A sequence scoring 0 holds a certainly infeasible step and is no plan. Many roots can be searched together so that their model calls share batches.
+//! only they are rolled forward by the transition model, in batches of at most
+//! `transition_batch`. Ties break by (parent's beam position, action index). The result is the
+//! best finished plan: among those scoring at least `accept_threshold` the shortest (then the
+//! highest score), otherwise the highest score (then the shortest). A sequence scoring 0 holds a
+//! certainly infeasible step and is no plan. Many roots can be searched together so that their
+//! model calls share batches.
 //! With `dedupe`, beam nodes whose feasibility signature repeats one already reached at least as
 //! well are merged away. Feasibilities within `ROUNDING` outside [0, 1] are clamped; NaN or
 //! anything further is a model error.
@@ -328,7 +330,7 @@ pub fn plan_batch(
         .iter()
         .map(|q| Search::new(*q, num_actions))
         .collect();
-    let mut batcher = Batcher::new(latent_len, k);
+    let mut batcher = Batcher::new(latent_len, k, config);
     let all_actions: Vec<u32> = (0..num_actions as u32).collect();
 
     for depth in 1..=config.horizon {
@@ -352,14 +354,7 @@ pub fn plan_batch(
         if pairs.is_empty() {
             break;
         }
-        let mut feas = batcher.run(
-            model,
-            Kind::Feasibility,
-            config.max_batch,
-            &pairs,
-            &mut searches,
-            token_table,
-        )?;
+        let mut feas = batcher.run(model, Kind::Feasibility, &pairs, &mut searches, token_table)?;
         for (f, pair) in feas.iter_mut().zip(&pairs) {
             *f = probability(*f, pair.action)?;
         }
@@ -452,14 +447,7 @@ pub fn plan_batch(
 
         // Roll only the survivors forward.
         let refs: Vec<PairRef> = survivors.iter().map(|s| s.0).collect();
-        let next = batcher.run(
-            model,
-            Kind::Transition,
-            config.transition_batch,
-            &refs,
-            &mut searches,
-            token_table,
-        )?;
+        let next = batcher.run(model, Kind::Transition, &refs, &mut searches, token_table)?;
         let mut offset = 0;
         for (si, s) in searches.iter_mut().enumerate() {
             let mine: Vec<usize> = (offset..survivors.len())
@@ -534,42 +522,45 @@ enum Kind {
     Transition,
 }
 
-/// Packs pairs into model batches of a given most size, reusing its buffers.
+/// Packs pairs into model batches (at most `max_batch` feasibility pairs, `transition_batch`
+/// transition states), reusing its buffers.
 struct Batcher {
     latent_len: usize,
     k: usize,
+    max_batch: usize,
+    transition_batch: usize,
     latents: Vec<f32>,
     masks: Vec<bool>,
     actions: Vec<i64>,
 }
 
 impl Batcher {
-    fn new(latent_len: usize, k: usize) -> Self {
+    fn new(latent_len: usize, k: usize, config: &SearchConfig) -> Self {
         Self {
             latent_len,
             k,
+            max_batch: config.max_batch,
+            transition_batch: config.transition_batch,
             latents: Vec::new(),
             masks: Vec::new(),
             actions: Vec::new(),
         }
     }
 
-    /// Evaluate `pairs` (grouped by search, in order) in calls of at most `max_batch` and
-    /// return the outputs in the same order: one feasibility each, or `latent_len` values each.
-    #[allow(clippy::too_many_arguments)]
+    /// Evaluate `pairs` (grouped by search, in order) and return the outputs in the same order:
+    /// one feasibility each, or `latent_len` values each.
     fn run(
         &mut self,
         model: &dyn Model,
         kind: Kind,
-        max_batch: usize,
         pairs: &[PairRef],
         searches: &mut [Search<'_>],
         token_table: &[i64],
     ) -> Result<Vec<f32>> {
-        let width = if kind == Kind::Feasibility {
-            1
+        let (width, max_batch) = if kind == Kind::Feasibility {
+            (1, self.max_batch)
         } else {
-            self.latent_len
+            (self.latent_len, self.transition_batch)
         };
         let mut out = Vec::with_capacity(pairs.len() * width);
         for chunk in pairs.chunks(max_batch) {
