@@ -415,21 +415,31 @@ def test_a_content_transition_keeps_the_context_and_floods_from_the_new_content(
         GridModelConfig(channels=8, content_transition=True)
 
 
-def test_snapped_content_is_the_nearest_real_cell_and_leaves_real_cells_as_they_are():
-    """``snap_content``: every rolled cell's content is a row of the codebook (phi's embedding of
-    a possible cell), the nearest to what T wrote; phi's own content, already such a row, is
-    kept exactly; a model without the content transition refuses it."""
-    from parl.envs.babyai.observation import cell_values
-    from parl.models.grid import snap
+EXACT = "donot_use_mm_for_euclid_dist"  # cdist without the matmul shortcut's rounding
 
-    EXACT = "donot_use_mm_for_euclid_dist"
+
+def snapping_case() -> tuple[GridModel, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A content-transition model with 3 content channels, every real cell value, three
+    all-objects observations and three actions (the snapping tests' inputs)."""
+    from parl.envs.babyai.observation import cell_values
+
     torch.manual_seed(0)
     model = GridModel(replace(CFG, content_channels=3, content_transition=True)).eval()
     cells = torch.as_tensor(cell_values())
     obs = torch.as_tensor(observations("all-objects", 3))
+    actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:3]))
+    return model, cells, obs, actions
+
+
+def test_snapped_content_is_the_nearest_real_cell_and_leaves_real_cells_as_they_are():
+    """``snap_content``: every rolled cell's content is a row of the codebook (phi's embedding of
+    a possible cell), the nearest to what T wrote; phi's own content, already such a row, is
+    kept exactly; a model without the content transition refuses it."""
+    from parl.models.grid import snap
+
+    model, cells, obs, actions = snapping_case()
     seen = {tuple(v) for v in obs.reshape(-1, 5).long().tolist()}
     assert seen <= {tuple(v) for v in cells.long().tolist()}  # the list covers real scenes
-    actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:3]))
     with torch.no_grad():
         z = model.encoder(obs)
         raw = model.transition(z, actions)
@@ -455,14 +465,7 @@ def test_a_snapping_margin_snaps_only_the_cells_near_one_real_cell():
     """``snap_content(..., margin)``: a cell closer to its nearest code than ``margin`` times the
     runner-up takes that code, any other keeps T's blend; ``margin = 1`` snaps every cell; a
     margin outside (0, 1] is refused."""
-    from parl.envs.babyai.observation import cell_values
-
-    EXACT = "donot_use_mm_for_euclid_dist"
-    torch.manual_seed(0)
-    model = GridModel(replace(CFG, content_channels=3, content_transition=True)).eval()
-    cells = torch.as_tensor(cell_values())
-    obs = torch.as_tensor(observations("all-objects", 3))
-    actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:3]))
+    model, cells, obs, actions = snapping_case()
     with torch.no_grad():
         z = model.encoder(obs)
         raw = model.transition(z, actions)[..., :3].reshape(-1, 3)

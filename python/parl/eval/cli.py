@@ -10,6 +10,7 @@ from typing import Annotated
 import typer
 
 from parl.eval.tasks import DEFAULT_TASKS, EVAL_SETTINGS, TEST_SEED
+from parl.planner import SearchSettings
 
 eval_app = typer.Typer(
     help="Evaluate BabyAI bundles: success rates in closed loop and feasibility F1.",
@@ -58,7 +59,7 @@ def run_command(
     horizon: Annotated[int, typer.Option(help="most abstract actions per plan")] = 8,
     threshold: Annotated[float, typer.Option(help="accept threshold")] = 0.5,
     max_batch: Annotated[int, typer.Option(help="most pairs per feasibility call")] = 256,
-    transition_batch: TransitionBatchOption = 256,
+    transition_batch: TransitionBatchOption = SearchSettings.transition_batch,
     threads: Annotated[int, typer.Option(help="inference threads")] = 1,
     dedupe: DedupeOption = False,
     reference: Annotated[
@@ -78,7 +79,6 @@ def run_command(
     from parl.eval.harness import evaluate_bundle, evaluate_setting
     from parl.eval.planners import OracleSource
     from parl.eval.report import write_setting, write_summary
-    from parl.planner import SearchSettings
 
     names = setting or list(EVAL_SETTINGS)
     if oracle:
@@ -198,7 +198,7 @@ def sweep_command(
     seed: Annotated[int | None, typer.Option(help="first validation seed")] = None,
     threads: Annotated[int, typer.Option(help="inference threads")] = 1,
     dedupe: DedupeOption = False,
-    transition_batch: TransitionBatchOption = 256,
+    transition_batch: TransitionBatchOption = SearchSettings.transition_batch,
     out: Annotated[Path | None, typer.Option(help="JSON file to append the rows to")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 from parl.eval.closed_loop import FAILURE_KINDS
 from parl.eval.harness import SettingResult
 from parl.eval.tasks import EVAL_SETTINGS
+from parl.planner import SearchSettings
 
 TARGET = 0.95
 
@@ -65,7 +66,8 @@ def success_table(results: list[dict[str, Any]]) -> str:
             + (f", {q['threads']} threads" if q.get("threads", 1) > 1 else "")
             + (
                 f", transition batch {q['transition_batch']}"
-                if q.get("transition_batch", 256) != 256
+                if q.get("transition_batch", SearchSettings.transition_batch)
+                != SearchSettings.transition_batch
                 else ""
             )
             if "beam_width" in q

@@ -29,7 +29,7 @@ def sweep(
     seed: int = VALIDATION_SEED,
     threads: int = 1,
     dedupe: bool = False,
-    transition_batch: int = 256,
+    transition_batch: int = SearchSettings.transition_batch,
     progress: bool = True,
 ) -> list[dict[str, Any]]:
     """One row per (beam, horizon, threshold): success rate, failure kinds, planning ms."""
