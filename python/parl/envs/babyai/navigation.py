@@ -1,4 +1,10 @@
-"""Grid reachability and shortest cell paths, shared by the generator, planner and controller."""
+"""Grid reachability and shortest cell paths on the env's objects, for the generator, planner
+and controller.
+
+Which cells are walkable, and the flood itself, are stated in :mod:`parl.envs.babyai.rules`; this
+module applies them to the grid objects, with doors opened hypothetically (the planner) or cells
+blocked (the controller's drop choice).
+"""
 
 from __future__ import annotations
 
@@ -7,21 +13,32 @@ from collections.abc import Collection
 
 from minigrid.core.actions import Actions
 
-DIRS = ((1, 0), (0, 1), (-1, 0), (0, -1))  # minigrid's DIR_TO_VEC: right, down, left, up
-Cell = tuple[int, int]
+from parl.envs.babyai.rules import (
+    CLOSED,
+    DIRS,
+    DOOR,
+    LOCKED,
+    Cell,
+    code,
+    faces,
+    neighbours,
+    reach,
+    walkable,
+)
 
+#: Whether a cell next to ``pos`` is reached (the name the generator and tests use).
+touches = faces
 
-def neighbours(cell: Cell) -> list[Cell]:
-    x, y = cell
-    return [(x + dx, y + dy) for dx, dy in DIRS]
+__all__ = ["Cell", "cell_path", "flood", "neighbours", "touches", "walk_actions"]
 
 
 def _open_to(obj, opened: Collection[int], locked_passable: bool) -> bool:
-    if obj is None:
-        return True
-    if obj.type != "door":
-        return False
-    return not obj.is_locked or locked_passable or id(obj) in opened
+    """:func:`walkable` for a grid object, a locked door counted closed when ``opened`` holds its
+    ``id`` or ``locked_passable``."""
+    kind, _, state = code(obj)
+    if kind == DOOR and state == LOCKED and (locked_passable or id(obj) in opened):
+        state = CLOSED
+    return bool(walkable(kind, state))
 
 
 def flood(
@@ -33,21 +50,7 @@ def flood(
     """Cells the agent can walk to: empty cells and doors (locked ones if ``id`` is opened)."""
     grid = env.grid
     start = (int(env.agent_pos[0]), int(env.agent_pos[1]))
-    seen = {start}
-    todo = deque([start])
-    while todo:
-        for n in neighbours(todo.popleft()):
-            if n in seen or n in blocked:
-                continue
-            if _open_to(grid.get(*n), opened, locked_passable):
-                seen.add(n)
-                todo.append(n)
-    return seen
-
-
-def touches(reached: set[Cell], pos: Cell) -> bool:
-    """Whether some cell next to ``pos`` is reached (so the agent can face ``pos``)."""
-    return any(n in reached for n in neighbours(pos))
+    return reach(lambda n: _open_to(grid.get(*n), opened, locked_passable), start, blocked)
 
 
 def cell_path(env, target: Cell, blocked: Collection[Cell] = ()) -> list[Cell] | None:
