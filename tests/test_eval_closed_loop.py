@@ -10,10 +10,10 @@ import pytest
 from parl.actions import AbstractAction
 from parl.envs.babyai import goal_action, make, shortest_plan, split_options
 from parl.errors import BundleError, InputError
-from parl.eval.closed_loop import Episode, Step, failure_kind, run_episode
 from parl.eval.harness import evaluate_bundle, evaluate_setting
-from parl.eval.planners import OracleSource, Proposal
 from parl.eval.tasks import EVAL_SETTINGS, check_disjoint, task_seeds
+from parl.planning.closed_loop import Episode, Step, failure_kind, run_episode
+from parl.planning.sources import OracleSource, Proposal
 
 SEED = 1_000_000
 

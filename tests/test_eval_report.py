@@ -10,8 +10,8 @@ from typer.testing import CliRunner
 
 from parl.cli import app
 from parl.eval.harness import evaluate_setting
-from parl.eval.planners import OracleSource
 from parl.eval.report import load_results, write_setting, write_summary
+from parl.planning.sources import OracleSource
 
 runner = CliRunner()
 

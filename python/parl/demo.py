@@ -13,9 +13,9 @@ from typing import Annotated
 
 import typer
 
-from parl.eval.closed_loop import Episode, Step
-from parl.eval.planners import Proposal
 from parl.eval.tasks import TEST_SEED
+from parl.planning.closed_loop import Episode, Step
+from parl.planning.sources import Proposal
 
 
 def _plan_lines(step_no: int, proposal: Proposal) -> list[str]:
@@ -44,13 +44,13 @@ def run_demo(
     """Run one closed-loop Key-Door episode and write its GIF; returns the episode and path."""
     import parl
     from parl.bundle import load_bundle
-    from parl.eval.closed_loop import run_episode
     from parl.eval.frames import FrameRecorder, write_gif
     from parl.eval.harness import check_bundle
-    from parl.eval.planners import BundleSource
     from parl.eval.tasks import eval_setting
     from parl.models.default import default_bundle_path
     from parl.planner import SearchSettings
+    from parl.planning.closed_loop import run_episode
+    from parl.planning.sources import BundleSource
 
     path = Path(bundle) if bundle is not None else default_bundle_path()
     check_bundle(load_bundle(path))

@@ -3,7 +3,7 @@
 Demonstrations and exploration trajectories show states and actions the planner seldom meets:
 its failures come from states it drives itself into (carrying a distractor, standing in a room it
 should not have entered) and from actions the model wrongly believes feasible there. Running the
-closed loop (:func:`parl.eval.closed_loop.run_episode`) on *training-split* tasks and recording
+closed loop (:func:`parl.planning.closed_loop.run_episode`) on *training-split* tasks and recording
 each executed action with its outcome gives those states and labels (DAgger-style data
 aggregation); training on demonstrations plus these trajectories corrects the model where the
 search exploits its errors.
@@ -107,8 +107,8 @@ def _worker(config: OnPolicyCollectConfig):
     global _WORKER
     if _WORKER is None or _WORKER[0] != config:
         from parl.envs.babyai import make
-        from parl.eval.planners import BundleSource
         from parl.planner import Planner
+        from parl.planning.sources import BundleSource
 
         search = config.search()
         source = BundleSource(Planner(config.bundle, settings=search), search)
@@ -119,7 +119,7 @@ def _worker(config: OnPolicyCollectConfig):
 def episode_trajectories(env: Any, source: Any, seed: int, index: int = 0) -> list[Trajectory]:
     """Run one capped closed-loop episode and cut it into trajectories at failed actions."""
     from parl.envs.babyai import goal_action
-    from parl.eval.closed_loop import run_episode
+    from parl.planning.closed_loop import run_episode
 
     u = env.unwrapped
     _, info = env.reset(seed=seed)

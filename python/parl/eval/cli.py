@@ -77,8 +77,8 @@ def run_command(
     """Closed-loop success of a bundle on test tasks; writes JSON, Markdown and a chart."""
     from parl.errors import InputError
     from parl.eval.harness import evaluate_bundle, evaluate_setting
-    from parl.eval.planners import OracleSource
     from parl.eval.report import write_setting, write_summary
+    from parl.planning.sources import OracleSource
 
     names = setting or list(EVAL_SETTINGS)
     if oracle:

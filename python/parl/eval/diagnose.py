@@ -96,13 +96,13 @@ def diagnose(
 
     from parl.bundle import load_bundle
     from parl.envs.babyai import goal_action, shortest_plan
-    from parl.eval.closed_loop import run_episode
     from parl.eval.harness import check_bundle
-    from parl.eval.planners import BundleSource
     from parl.eval.sweep import VALIDATION_SEED
     from parl.eval.tasks import check_disjoint, eval_setting, task_seeds
     from parl.planner import Planner, SearchSettings
+    from parl.planning.closed_loop import run_episode
     from parl.planning.onnx_model import OnnxModel
+    from parl.planning.sources import BundleSource
 
     bundle = load_bundle(bundle_dir)
     check_bundle(bundle)

@@ -13,8 +13,6 @@ from tqdm import tqdm
 
 from parl.bundle import Bundle, load_bundle
 from parl.errors import BundleError
-from parl.eval.closed_loop import FAILURE_KINDS, MAX_ABSTRACT_ACTIONS, Episode, run_episode
-from parl.eval.planners import BundleSource, PlanSource
 from parl.eval.tasks import (
     DEFAULT_TASKS,
     TEST_SEED,
@@ -24,6 +22,8 @@ from parl.eval.tasks import (
     task_seeds,
 )
 from parl.planner import SearchSettings
+from parl.planning.closed_loop import FAILURE_KINDS, MAX_ABSTRACT_ACTIONS, Episode, run_episode
+from parl.planning.sources import BundleSource, PlanSource
 
 
 def _ms(values: list[float]) -> dict[str, float | None]:

@@ -13,10 +13,10 @@ import os
 from pathlib import Path
 from typing import Any
 
-from parl.eval.closed_loop import FAILURE_KINDS
 from parl.eval.harness import SettingResult
 from parl.eval.tasks import EVAL_SETTINGS
 from parl.planner import SearchSettings
+from parl.planning.closed_loop import FAILURE_KINDS
 
 TARGET = 0.95
 

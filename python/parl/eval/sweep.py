@@ -12,8 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from parl.eval.harness import evaluate_setting
-from parl.eval.planners import BundleSource
 from parl.planner import SearchSettings
+from parl.planning.sources import BundleSource
 
 VALIDATION_SEED = 1_100_000
 

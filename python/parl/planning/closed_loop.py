@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from parl.actions import AbstractAction
-from parl.eval.planners import PlanSource, Proposal
+from parl.planning.sources import PlanSource, Proposal
 
 MAX_ABSTRACT_ACTIONS = 40
 FAILURE_KINDS = ("wrong plan", "infeasible plan", "no plan", "step limit")
