@@ -19,10 +19,8 @@ from __future__ import annotations
 import numpy as np
 
 from parl.data.records import Trajectory
-from parl.envs.babyai import BabyAIEnv, execute, goal_action, shortest_plan
+from parl.envs.babyai import BabyAIEnv, execute, goal_action, rules, shortest_plan
 from parl.envs.babyai.infeasible import infeasible_actions
-from parl.envs.babyai.navigation import flood, touches
-from parl.envs.babyai.planner import describe
 from parl.errors import ParlError
 
 #: Most distractor pick-ups inserted into one demonstration.
@@ -30,41 +28,22 @@ MAX_DETOURS = 2
 
 
 def detour_actions(env) -> list:
-    """Pick-ups of reachable objects other than the task's target and what is carried."""
+    """Pick-ups of reachable objects other than the task's target, in grid order."""
     u = env.unwrapped
-    reached = flood(u)
+    obs = u.last_obs
+    target = rules.code(u.task.target)[:2]
     out = []
-    for k, obj in enumerate(u.grid.grid):
-        if obj is None or obj.type in ("wall", "door") or obj is u.task.target:
-            continue
-        if touches(reached, (k % u.width, k // u.width)):
-            out.append(describe(obj))
+    for x, y in rules.grid_order(rules.actionable(obs)):
+        kind, colour = int(obs[x, y, 0]), int(obs[x, y, 1])
+        if kind != rules.DOOR and (kind, colour) != target:
+            out.append(rules.cell_action(kind, colour))
     return out
 
 
 def feasible_actions(env) -> list:
-    """Every action the oracle controller can execute here and that changes the state.
-
-    Pick-ups of objects next to a reachable cell; opening a door that is not open, next to a
-    reachable cell, closed or locked with its key carried. Sorted, without duplicates.
-    """
-    u = env.unwrapped
-    reached = flood(u)
-    carried = u.carrying
-    out = set()
-    for k, obj in enumerate(u.grid.grid):
-        if obj is None or obj.type == "wall":
-            continue
-        if not touches(reached, (k % u.width, k // u.width)):
-            continue
-        if obj.type == "door":
-            if obj.is_open:
-                continue
-            has_key = carried is not None and carried.type == "key" and carried.color == obj.color
-            if obj.is_locked and not has_key:
-                continue
-        out.add(describe(obj))
-    return sorted(out, key=str)
+    """Every action the oracle controller can execute here and that changes the state, sorted
+    (:func:`parl.envs.babyai.rules.feasible_actions` of the env's observation)."""
+    return rules.feasible_actions(env.unwrapped.last_obs)
 
 
 def collect_trajectory(
