@@ -61,14 +61,28 @@ def test_bad_goals(planner) -> None:
 
 def test_bad_search_settings(planner) -> None:
     goal = parl.AbstractAction.of("open", "red door")
-    with pytest.raises(InputError, match="beam_width must be at least 1"):
-        planner.plan(obs(planner), goal, beam_width=0)
-    with pytest.raises(InputError, match="horizon must be at least 1"):
-        planner.plan(obs(planner), goal, horizon=0)
-    with pytest.raises(InputError, match="transition_batch must be at least 1"):
-        planner.plan(obs(planner), goal, transition_batch=0)
+    for name, bad in [
+        ("beam_width", 0),
+        ("beam_width", -1),
+        ("beam_width", 1.5),
+        ("beam_width", True),
+        ("horizon", 0),
+        ("transition_batch", 0),
+        ("max_batch", "8"),
+    ]:
+        with pytest.raises(InputError, match=f"{name} must be an integer of at least 1"):
+            planner.plan(obs(planner), goal, **{name: bad})
+    for bad in (-0.1, 1.5, "0.9", None):
+        with pytest.raises(InputError, match="accept_threshold must be in"):
+            planner.plan(obs(planner), goal, accept_threshold=bad)
+    with pytest.raises(InputError, match="dedupe must be true or false"):
+        planner.plan(obs(planner), goal, dedupe="yes")
     with pytest.raises(InputError, match="unknown search settings"):
         planner.plan(obs(planner), goal, beam=3)
+    with pytest.raises(InputError, match="threads must be an integer in 1..64"):
+        parl.load(planner.bundle.path, threads=10**6)
+    with pytest.raises(InputError, match="settings must be a SearchSettings"):
+        parl.load(planner.bundle.path, settings={"beam_width": 4})
 
 
 def test_bundle_missing_a_file(grid_copy) -> None:

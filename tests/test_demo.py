@@ -45,14 +45,9 @@ def test_demo_cli_with_a_bundle(tmp_path: Path, babyai_bundle: Path) -> None:
     assert out.is_file() and "wrote" in res.output
 
 
-def test_missing_default_bundle_is_a_clear_error(monkeypatch, tmp_path: Path) -> None:
-    import parl.models.default as default
-
-    monkeypatch.setattr(default, "DEFAULT_DIR", tmp_path / "nothing")
-    with pytest.raises(BundleError, match="default Key-Door bundle is missing"):
-        default.default_bundle_path()
-    with pytest.raises(BundleError, match="default Key-Door bundle is missing"):
-        run_demo(None, tmp_path / "x.gif", echo=lambda s: None)
+def test_an_unknown_shipped_name_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(BundleError, match="no shipped model 'babyai/nothing'; shipped: babyai/"):
+        run_demo("babyai/nothing", tmp_path / "x.gif", echo=lambda s: None)
 
 
 def test_demo_refuses_another_domain(tmp_path: Path, object_bundle: Path) -> None:

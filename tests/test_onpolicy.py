@@ -16,14 +16,14 @@ from parl.data.dataset import Dataset
 from parl.data.onpolicy import OnPolicyCollectConfig
 from parl.envs.babyai import execute, make, split_options
 from parl.errors import DatasetError, InputError
-from parl.models.default import default_bundle_path
+from parl.models.shipped import DEFAULT_MODEL, resolve_bundle
 from parl.training.checkpoint import CheckpointError, load_checkpoint
 from parl.training.config import TrainConfig
 from parl.training.data import load_trajectories
 from parl.training.train import train
 
 ROOT = Path(__file__).resolve().parents[1]
-BUNDLE = default_bundle_path()
+BUNDLE = resolve_bundle(DEFAULT_MODEL)
 
 
 def onpolicy_config(num: int = 12, **changes) -> OnPolicyCollectConfig:

@@ -69,9 +69,9 @@ def test_dedupe_matches_the_reference_on_real_states_and_merges_nodes() -> None:
     """On the trained default bundle many feasible pick-ups lead to the same abstract state, so
     merged nodes occur; the Rust search and the reference still choose identical plans."""
     from parl.envs.babyai import goal_action, make
-    from parl.models.default import default_bundle_path
+    from parl.models.shipped import DEFAULT_MODEL, resolve_bundle
 
-    path = default_bundle_path()
+    path = resolve_bundle(DEFAULT_MODEL)
     bundle = load_bundle(path)
     planner, model = parl.load(path), OnnxModel(bundle)
     env = make("key-door", min_plan_length=5)

@@ -1,9 +1,11 @@
 """A trained model on disk: ``manifest.json`` plus the encoder, feasibility and transition graphs.
 
 The manifest (format ``parl-bundle/1``) holds the domain, the action schema, the observation and
-latent shapes, the graphs' input and output names, the training config, data hashes and the
-export's parity figures. :func:`load_bundle` validates all of it against the ONNX files and fails
-with a message naming the problem.
+latent shapes, the graphs' input and output names, the training config, data hashes, the
+export's parity figures, and (optional) ``search``, the search settings chosen on validation
+tasks, and ``supervision``, the training signals the model saw (DESIGN.md, "Supervision").
+:func:`load_bundle` validates all of it against the ONNX files and fails with a message naming
+the problem.
 """
 
 from __future__ import annotations
@@ -59,6 +61,8 @@ def write_manifest(
     training: dict[str, Any] | None = None,
     data: dict[str, Any] | None = None,
     parity: dict[str, Any] | None = None,
+    search: dict[str, Any] | None = None,
+    supervision: dict[str, Any] | None = None,
 ) -> Path:
     """Write ``manifest.json`` atomically beside the three ``.onnx`` files."""
     directory = Path(directory)
@@ -76,10 +80,25 @@ def write_manifest(
         "data": data or {},
         "parity": parity or {},
     }
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".manifest.", suffix=".json")
+    if search is not None:
+        manifest["search"] = search
+    if supervision is not None:
+        manifest["supervision"] = supervision
+    return _write_json(directory / "manifest.json", manifest)
+
+
+def update_manifest(directory: str | Path, **entries: Any) -> Path:
+    """Set top-level manifest fields (``search``, ``supervision``) of a bundle, atomically."""
+    directory = Path(directory)
+    bundle = load_bundle(directory)
+    return _write_json(directory / "manifest.json", {**bundle.manifest, **entries})
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> Path:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".json")
     with os.fdopen(fd, "w") as f:
-        json.dump(manifest, f, indent=2)
-    path = directory / "manifest.json"
+        json.dump(data, f, indent=2)
+        f.write("\n")
     os.replace(tmp, path)
     return path
 
@@ -124,6 +143,9 @@ def load_bundle(directory: str | Path, check_graphs: bool = True) -> Bundle:
             raise BundleError(
                 f"the bundle has no {directory / entry['file']} (named in its manifest)"
             )
+    for key in ("search", "supervision"):
+        if not isinstance(manifest.get(key, {}), dict):
+            raise BundleError(f"{path}: field {key!r} must be a JSON object")
     bundle = Bundle(
         path=directory,
         domain=_require(manifest, "domain", path),

@@ -3,17 +3,36 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
+from typing import Annotated
 
 import typer
+from typer.core import TyperGroup
 
 from parl.data.cli import app as data_app
 from parl.demo import demo_command
+from parl.errors import InputError, ParlError
 from parl.eval.cli import eval_app
 from parl.language.cli import parse_command, vocab_command
 from parl.training.cli import export_command, train_command
 
-app = typer.Typer(help="parl: learning planning abstractions from language.", no_args_is_help=True)
+
+class ParlGroup(TyperGroup):
+    """The ``parl`` command group: a :class:`ParlError` from any subcommand is printed as one
+    line, ``error: <message>``, and exits with status 2 (no traceback)."""
+
+    def invoke(self, ctx):  # noqa: ANN001, ANN201 - the command group's own signature
+        try:
+            return super().invoke(ctx)
+        except ParlError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+
+
+app = typer.Typer(
+    cls=ParlGroup,
+    help="parl: learning planning abstractions from language.",
+    no_args_is_help=True,
+)
 app.command("parse", help="Parse an instruction into its formula.")(parse_command)
 app.command("vocab", help="Discover the action schema of a dataset or formula file.")(vocab_command)
 app.add_typer(data_app, name="data")
@@ -24,17 +43,56 @@ app.command("export", help="Export a training checkpoint to a bundle.")(export_c
 
 
 @app.command("bundle")
-def bundle_command(path: Path) -> None:
-    """Validate a model bundle and print its summary."""
-    from parl.bundle import load_bundle
+def bundle_command(
+    model: Annotated[str, typer.Argument(help="a bundle directory or a shipped model's name")],
+    store_search: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--store-search",
+            help="store a search setting in the manifest, NAME=VALUE (repeatable), e.g."
+            " beam_width=8; the planner then uses it by default",
+        ),
+    ] = None,
+) -> None:
+    """Validate a model bundle and print its summary (shapes, search settings, supervision)."""
+    from parl.bundle import load_bundle, update_manifest
+    from parl.models.shipped import resolve_bundle
+    from parl.planner import read_search, stored_search
 
+    path = resolve_bundle(model)
     b = load_bundle(path)
+    if store_search:
+        search = {**b.manifest.get("search", {}), **_assignments(store_search)}
+        read_search(search)  # refused before anything is written
+        update_manifest(path, search=search)
+        b = load_bundle(path)
+    settings, threads = stored_search(b)
     print(f"{b.path}: {b.domain} bundle, format {b.manifest['format']}")
     print(f"  observation {list(b.observation_shape)}, latent {list(b.latent_shape)}")
     print(f"  {len(b.schema.actions)} actions over {len(b.schema.vocabulary) - 1} words")
+    stored = "stored" if "search" in b.manifest else "defaults, none stored"
+    print(f"  search ({stored}): {json.dumps({**settings.as_dict(), 'threads': threads})}")
+    supervision = b.manifest.get("supervision", {}).get("label", "not declared")
+    print(f"  supervision: {supervision}")
     parity = b.manifest.get("parity", {}).get("max_abs_diff")
     if parity:
         print(f"  export parity (max |onnx - torch|): {json.dumps(parity)}")
+
+
+def _assignments(items: list[str]) -> dict[str, object]:
+    """``["beam_width=8", "dedupe=true"]`` -> ``{"beam_width": 8, "dedupe": True}``."""
+    out: dict[str, object] = {}
+    for item in items:
+        name, eq, value = item.partition("=")
+        if not eq or not name:
+            raise InputError(f"--store-search takes NAME=VALUE, got {item!r}")
+        try:
+            out[name] = json.loads(value)
+        except json.JSONDecodeError as exc:
+            raise InputError(
+                f"--store-search {name}: {value!r} is not a number or true/false"
+            ) from exc
+    return out
 
 
 if __name__ == "__main__":

@@ -47,12 +47,12 @@ def run_demo(
     from parl.eval.frames import FrameRecorder, write_gif
     from parl.eval.harness import check_bundle
     from parl.eval.tasks import eval_setting
-    from parl.models.default import default_bundle_path
+    from parl.models.shipped import DEFAULT_MODEL, resolve_bundle
     from parl.planner import SearchSettings
     from parl.planning.closed_loop import run_episode
     from parl.planning.sources import BundleSource
 
-    path = Path(bundle) if bundle is not None else default_bundle_path()
+    path = resolve_bundle(DEFAULT_MODEL if bundle is None else bundle)
     check_bundle(load_bundle(path))
     settings = SearchSettings(beam_width=beam_width, horizon=horizon, accept_threshold=threshold)
     source = BundleSource(parl.load(path, settings=settings), settings)

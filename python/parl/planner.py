@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -11,14 +11,18 @@ import numpy as np
 
 from parl.actions import AbstractAction, ActionSchema
 from parl.bundle import Bundle, load_bundle
-from parl.errors import InputError, SchemaError
+from parl.errors import BundleError, InputError, SchemaError
 
 Goal = AbstractAction | str | Sequence[str] | Sequence[int]
 
 
+#: Most inference threads a planner may ask for (ONNX Runtime intra-op threads).
+MAX_THREADS = 64
+
+
 @dataclass(frozen=True)
 class SearchSettings:
-    """Beam-search settings."""
+    """Beam-search settings; a bundle stores the ones chosen on validation tasks (``search``)."""
 
     beam_width: int = 16
     """Unfinished children kept per depth."""
@@ -35,6 +39,32 @@ class SearchSettings:
     dedupe: bool = False
     """Drop beam nodes whose feasibility signature was already reached at least as well."""
 
+    def __post_init__(self) -> None:
+        for name in ("beam_width", "horizon", "max_batch", "transition_batch"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise InputError(
+                    f"search setting {name} must be an integer of at least 1, got {value!r}"
+                )
+        t = self.accept_threshold
+        if isinstance(t, bool) or not isinstance(t, (int, float, np.floating)) or not 0 <= t <= 1:
+            raise InputError(f"search setting accept_threshold must be in [0, 1], got {t!r}")
+        for name in ("exhaustive", "dedupe"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise InputError(
+                    f"search setting {name} must be true or false, got {getattr(self, name)!r}"
+                )
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str = "search settings") -> SearchSettings:
+        """Settings from a mapping of some of the fields (the rest keep their defaults)."""
+        if not isinstance(data, dict):
+            raise InputError(f"{where} must be a mapping of setting names to values")
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
+        if unknown:
+            raise InputError(f"unknown {where}: {', '.join(map(str, unknown))}")
+        return cls(**data)
+
     def as_dict(self) -> dict[str, Any]:
         return {
             "beam_width": int(self.beam_width),
@@ -45,6 +75,29 @@ class SearchSettings:
             "exhaustive": bool(self.exhaustive),
             "dedupe": bool(self.dedupe),
         }
+
+
+def read_search(search: dict[str, Any]) -> tuple[SearchSettings, int]:
+    """A manifest's ``search`` entry (settings fields and ``threads``), validated."""
+    raw = dict(search)
+    threads = check_threads(raw.pop("threads", 1))
+    return SearchSettings.from_dict(raw, "search settings"), threads
+
+
+def stored_search(bundle: Bundle) -> tuple[SearchSettings, int]:
+    """The search settings and inference threads a bundle stores (defaults where it has none)."""
+    try:
+        return read_search(bundle.manifest.get("search") or {})
+    except InputError as exc:
+        raise BundleError(f"{bundle.path / 'manifest.json'}, field 'search': {exc}") from None
+
+
+def check_threads(threads: Any) -> int:
+    """``threads`` as an int in ``1 .. MAX_THREADS``, else :class:`InputError`."""
+    ok = isinstance(threads, (int, np.integer)) and not isinstance(threads, bool)
+    if not ok or not 1 <= threads <= MAX_THREADS:
+        raise InputError(f"threads must be an integer in 1..{MAX_THREADS}, got {threads!r}")
+    return int(threads)
 
 
 @dataclass(frozen=True)
@@ -114,17 +167,32 @@ def resolve_goal(goal: Goal, schema: ActionSchema) -> AbstractAction:
 
 
 class Planner:
-    """Plans over one bundle with the Rust search. Safe to share between threads."""
+    """Plans over one bundle with the Rust search. Safe to share between threads.
 
-    def __init__(self, path: str | Path, threads: int = 1, settings: SearchSettings | None = None):
+    ``settings`` and ``threads`` default to those the bundle stores (its manifest's ``search``,
+    chosen on validation tasks); a keyword of :meth:`plan` still overrides one setting per call.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        threads: int | None = None,
+        settings: SearchSettings | None = None,
+    ):
         from parl import _core
         from parl._ort import ensure_runtime
+        from parl.models.shipped import resolve_bundle
 
+        path = resolve_bundle(path)
         self.bundle: Bundle = load_bundle(path, check_graphs=False)
+        stored, stored_threads = stored_search(self.bundle)
+        self.threads = stored_threads if threads is None else check_threads(threads)
+        if settings is not None and not isinstance(settings, SearchSettings):
+            raise InputError(f"settings must be a SearchSettings, got {type(settings).__name__}")
+        self.settings = settings or stored
         ensure_runtime()
-        self._core = _core.Planner(str(path), threads)
+        self._core = _core.Planner(str(path), self.threads)
         self.schema = self.bundle.schema
-        self.settings = settings or SearchSettings()
 
     def __repr__(self) -> str:
         return f"Planner({str(self.bundle.path)!r}, domain={self.bundle.domain!r})"
@@ -247,9 +315,12 @@ class Planner:
         return self._core.encode(obs, masks).reshape(len(obs), *self.bundle.latent_shape)
 
 
-def load(path: str | Path, threads: int = 1, settings: SearchSettings | None = None) -> Planner:
-    """Open a bundle directory as a :class:`Planner`."""
-    return Planner(path, threads=threads, settings=settings)
+def load(
+    model: str | Path, threads: int | None = None, settings: SearchSettings | None = None
+) -> Planner:
+    """Open a bundle as a :class:`Planner`: a shipped model by name (``"babyai/key-door"``, see
+    :func:`parl.models.shipped.shipped_models`) or a bundle directory."""
+    return Planner(model, threads=threads, settings=settings)
 
 
 _cache: dict[str, Planner] = {}
@@ -258,13 +329,11 @@ _cache: dict[str, Planner] = {}
 def plan(
     observation: np.ndarray, goal: Goal, model: str | Path | None = None, **kwargs: Any
 ) -> Plan:
-    """One-off planning: ``parl.plan(obs, "pick up the red key", model="bundle/")``. The planner
-    for ``model`` (default: the bundled Key-Door model) is opened once and reused."""
-    if model is None:
-        from parl.models.default import default_bundle_path
+    """One-off planning: ``parl.plan(obs, "pick up the red key", model="babyai/key-door")``. The
+    planner for ``model`` (default: the shipped Key-Door model) is opened once and reused."""
+    from parl.models.shipped import DEFAULT_MODEL, resolve_bundle
 
-        model = default_bundle_path()
-    key = str(Path(model).resolve())
+    key = str(resolve_bundle(DEFAULT_MODEL if model is None else model).resolve())
     if key not in _cache:
-        _cache[key] = load(model)
+        _cache[key] = load(key)
     return _cache[key].plan(observation, goal, **kwargs)
