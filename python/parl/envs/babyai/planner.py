@@ -1,8 +1,8 @@
 """Symbolic task planner over the true state: the demonstrator and the test oracle.
 
 The abstract state is (set of locked doors opened so far, object carried). From it the agent can
-reach the cells a flood fill from its position reaches through empty cells and doors (locked ones
-only once opened); objects are obstacles. Actions:
+reach the cells a flood fill from its position reaches through walkable cells, locked doors counted
+walkable once opened (the rules of :mod:`parl.envs.babyai.rules`); objects are obstacles. Actions:
 
 * ``(pick-up <colour> <type>)`` of an object next to a reached cell (or the object it carried when
   planning began, which it drops within reach); picking up while carrying drops the carried object
@@ -20,16 +20,15 @@ from collections import deque
 from minigrid.core.world_object import WorldObj
 
 from parl.actions import AbstractAction
-from parl.envs.babyai.navigation import flood, touches
+from parl.envs.babyai import rules
+from parl.envs.babyai.navigation import flood
 
 State = tuple[frozenset[int], int]  # (ids of opened locked doors, index of carried object or -1)
 
 
 def describe(obj: WorldObj) -> AbstractAction:
     """The abstract action that targets ``obj``: ``(pick-up red key)`` or ``(open red door)``."""
-    if obj.type == "door":
-        return AbstractAction.of("open", [obj.color, "door"])
-    return AbstractAction.of("pick-up", [obj.color, obj.type])
+    return rules.named(obj.type, obj.color)
 
 
 def goal_action(env) -> AbstractAction:
@@ -83,16 +82,14 @@ def shortest_plan(env, goal: AbstractAction | None = None) -> list[AbstractActio
         cells = reach(opened)
         moves: list[tuple[AbstractAction, State]] = []
         for i, (_, pos) in enumerate(objects):
-            if i != held and (pos is None or touches(cells, pos)):
+            if i != held and (pos is None or rules.faces(cells, pos)):
                 moves.append((names[i], (opened, i)))
-        held_obj = objects[held][0] if held >= 0 else None
+        holding = rules.code(objects[held][0])[:2] if held >= 0 else rules.NOTHING
         for i, (door, pos) in enumerate(locked):
             if (
                 i not in opened
-                and held_obj is not None
-                and held_obj.type == "key"
-                and held_obj.color == door.color
-                and touches(cells, pos)
+                and rules.opens(rules.LOCKED, rules.code(door)[1], holding)
+                and rules.faces(cells, pos)
             ):
                 moves.append((opens[i], (opened | {i}, held)))
         for action, nxt in moves:
