@@ -54,31 +54,29 @@ def test_shapes_and_ranges():
     assert p.shape == (3,) and bool(((p >= 0) & (p <= 1)).all())
 
 
-QUERIES = [  # feasibility_keys, feasibility_additive, feasibility_conjunctive, reach gate
-    (False, False, False, False),
-    (True, False, False, False),
-    (True, True, False, False),
-    (False, False, True, False),
-    (False, False, True, True),
+QUERIES = [  # feasibility_keys, feasibility_conjunctive, feasibility_reach_gate
+    (False, False, False),
+    (True, False, False),
+    (False, True, False),
+    (False, True, True),
 ]
 
 
-def query_config(keys: bool, additive: bool, conjunctive: bool, gate: bool) -> GridModelConfig:
+def query_config(keys: bool, conjunctive: bool, gate: bool) -> GridModelConfig:
     """:data:`CFG` with one of the :data:`QUERIES`."""
     return replace(
         CFG,
         feasibility_keys=keys,
-        feasibility_additive=additive,
         feasibility_conjunctive=conjunctive,
         feasibility_reach_gate=gate,
     )
 
 
-@pytest.mark.parametrize("keys,additive,conjunctive,gate", QUERIES)
-def test_scoring_many_actions_at_once_equals_scoring_each(keys, additive, conjunctive, gate):
+@pytest.mark.parametrize("keys,conjunctive,gate", QUERIES)
+def test_scoring_many_actions_at_once_equals_scoring_each(keys, conjunctive, gate):
     """Training's batched dense scoring is the exported per-pair head, action by action."""
     torch.manual_seed(0)
-    model = GridModel(query_config(keys, additive, conjunctive, gate)).eval()
+    model = GridModel(query_config(keys, conjunctive, gate)).eval()
     with torch.no_grad():
         z = model.encoder(torch.as_tensor(observations(n=3)))
         keys_ = model.feasibility.project(z)
@@ -211,33 +209,6 @@ def test_per_pair_graph_folds_the_key_projection_exactly():
 
 
 @pytest.mark.parametrize("content", [0, 3])
-def test_a_normalised_context_keeps_its_scale_whatever_the_encoder_weights(content):
-    """``context_norm``: phi's context channels are unit-scale per cell, also with the encoder's
-    output layer scaled 1000x (without the norm they grow with it), and the content and flood
-    channels are left as they are."""
-    obs = torch.as_tensor(observations(n=2))
-    lo, hi = content, CFG.channels - 2
-    largest = {}
-    for norm in (False, True):
-        torch.manual_seed(0)
-        model = GridModel(replace(CFG, content_channels=content, context_norm=norm)).eval()
-        with torch.no_grad():
-            z = model.encoder(obs)
-            model.encoder.out.weight.mul_(1000)
-            model.encoder.out.bias.mul_(1000)
-            scaled = model.encoder(obs)
-        largest[norm] = float(scaled[..., lo:hi].abs().max())
-        if norm:
-            context = z[..., lo:hi]
-            zeros, ones = torch.zeros(z.shape[:3]), torch.ones(z.shape[:3])
-            torch.testing.assert_close(context.mean(-1), zeros, atol=1e-5, rtol=0)
-            torch.testing.assert_close(context.var(-1, unbiased=False), ones, atol=1e-3, rtol=0)
-            if content:  # the content is the cell's own embedding, whatever the output layer
-                torch.testing.assert_close(scaled[..., :lo], z[..., :lo], atol=0, rtol=0)
-    assert largest[True] <= (hi - lo) ** 0.5 + 1e-4 < 100 < largest[False]
-
-
-@pytest.mark.parametrize("content", [0, 3])
 def test_a_transition_flooding_from_the_previous_reach_ignores_the_start_gate(content):
     """``flood_from_reach``: T's reach grows from the latent's own (never shrinks) and no start
     gate can seed it elsewhere (with a learned start cell, a gate forced open floods every cell)."""
@@ -278,23 +249,6 @@ def test_an_agent_start_floods_phi_from_the_agents_cell_only():
     assert bool((shut[0][agent] == 1).all())
     with pytest.raises(ValueError, match="agent_start"):
         GridModelConfig(flood_steps=0, agent_start=True)
-
-
-def test_an_additive_query_composes_the_words_of_an_action():
-    """``feasibility_additive``: the match terms of (pick-up red key) are those of its words, so
-    red key + blue ball = red ball + blue key for every head (not so for the MLP query)."""
-    ids = {str(a): i for i, a in enumerate(SCHEMA.actions)}
-    names = ["(pick-up red key)", "(pick-up blue ball)", "(pick-up red ball)", "(pick-up blue key)"]
-    actions = torch.as_tensor(np.asarray(SCHEMA.token_table)[[ids[n] for n in names]])
-    gaps = {}
-    for additive in (False, True):
-        torch.manual_seed(0)
-        feas = GridModel(replace(CFG, feasibility_additive=additive)).feasibility.eval()
-        with torch.no_grad():
-            _, gamma, beta = feas._condition(actions)
-        terms = torch.cat([gamma.flatten(1), beta], 1)
-        gaps[additive] = float((terms[0] + terms[1] - terms[2] - terms[3]).abs().max())
-    assert gaps[True] < 1e-5 < 1e-3 < gaps[False]
 
 
 def test_the_reach_gate_scores_a_cell_out_of_reach_as_unmatched_whatever_its_content():
@@ -431,10 +385,10 @@ def snapping_case() -> tuple[GridModel, torch.Tensor, torch.Tensor, torch.Tensor
     return model, cells, obs, actions
 
 
-def test_snapped_content_is_the_nearest_real_cell_and_leaves_real_cells_as_they_are():
-    """``snap_content``: every rolled cell's content is a row of the codebook (phi's embedding of
-    a possible cell), the nearest to what T wrote; phi's own content, already such a row, is
-    kept exactly; a model without the content transition refuses it."""
+def test_snapping_keeps_real_cells_and_the_context_and_needs_a_content_transition():
+    """``snap_content``: the codebook is phi's content of every possible cell; phi's own content,
+    already such a row, is kept exactly; T's output moves, its context channels do not; a model
+    without the content transition refuses it and stays unsnapped."""
     from parl.models.grid import snap
 
     model, cells, obs, actions = snapping_case()
@@ -443,28 +397,24 @@ def test_snapped_content_is_the_nearest_real_cell_and_leaves_real_cells_as_they_
     with torch.no_grad():
         z = model.encoder(obs)
         raw = model.transition(z, actions)
-        model.transition.snap_content(model.encoder, cells)
+        model.transition.snap_content(model.encoder, cells, 0.5)
         codes = model.transition.codebook
         assert codes is not None and codes.shape == (len(cells), 3)
-        kept = snap(z[..., :3].permute(0, 3, 1, 2), codes).permute(0, 2, 3, 1)
+        kept = snap(z[..., :3].permute(0, 3, 1, 2), codes, 0.5).permute(0, 2, 3, 1)
         snapped = model.transition(z, actions)
     torch.testing.assert_close(kept, z[..., :3], rtol=0, atol=1e-6)
-    content = snapped[..., :3].reshape(-1, 3)
-    gaps = torch.cdist(content, codes, compute_mode=EXACT).amin(-1)
-    assert float(gaps.max()) < 1e-5  # on the codebook
-    nearest = torch.cdist(raw[..., :3].reshape(-1, 3), codes, compute_mode=EXACT).argmin(-1)
-    torch.testing.assert_close(content, codes[nearest], rtol=0, atol=1e-6)
     assert float((raw[..., :3] - snapped[..., :3]).abs().max()) > 1e-3  # it did move T's output
     torch.testing.assert_close(snapped[..., 3:-2], z[..., 3:-2], rtol=0, atol=0)  # context kept
     plain = GridModel(CFG)
     with pytest.raises(ValueError, match="content_transition"):
-        plain.transition.snap_content(plain.encoder, cells)
+        plain.transition.snap_content(plain.encoder, cells, 0.5)
+    assert plain.transition.codebook is None
 
 
 def test_a_snapping_margin_snaps_only_the_cells_near_one_real_cell():
     """``snap_content(..., margin)``: a cell closer to its nearest code than ``margin`` times the
-    runner-up takes that code, any other keeps T's blend; ``margin = 1`` snaps every cell; a
-    margin outside (0, 1] is refused."""
+    runner-up takes that code, any other keeps T's blend; a margin outside (0, 1) is refused
+    (1 would snap every cell, ties included)."""
     model, cells, obs, actions = snapping_case()
     with torch.no_grad():
         z = model.encoder(obs)
@@ -478,56 +428,23 @@ def test_a_snapping_margin_snaps_only_the_cells_near_one_real_cell():
     assert 0 < int(sure.sum()) < len(sure)  # both kinds of cell occur
     torch.testing.assert_close(out[sure], codes[d.indices[sure, 0]], rtol=0, atol=1e-5)
     torch.testing.assert_close(out[~sure], raw[~sure], rtol=0, atol=1e-6)
-    for bad in (0.0, 1.5):
+    for bad in (0.0, 1.0, 1.5):
         with pytest.raises(ValueError, match="margin"):
             model.transition.snap_content(model.encoder, cells, margin=bad)
+    assert model.transition.margin == 0.5  # a refused margin is not kept
 
 
-def test_a_categorical_content_transition_writes_the_embedding_of_the_cells_it_predicts():
-    """``categorical_content``: T's content is the expected embedding under its index logits;
-    logits certain of one (type, colour, state, carried) give exactly that cell's embedding."""
-    torch.manual_seed(0)
-    cfg = replace(CFG, content_channels=3, content_transition=True, categorical_content=True)
-    model = GridModel(cfg).eval()
-    assert model.transition.tables is model.encoder.tables
-    obs = torch.as_tensor(observations(n=2))
-    actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:2]))
-    chosen = (2, 1, 0, 5, 3)  # wall, green, open, key carried, ... (any indices)
-    with torch.no_grad():
-        z = model.encoder(obs)
-        nxt, logits = model.transition.predict(z, actions)
-        assert logits.shape == (2, sum(model.transition.sizes), 13, 13)
-        cats = model.transition.categories
-        cats.weight.zero_()
-        bias = torch.full_like(cats.bias, -1e4)
-        offsets = np.cumsum([0, *model.transition.sizes[:-1]])
-        for offset, j in zip(offsets, chosen, strict=True):
-            bias[offset + j] = 0.0
-        cats.bias.copy_(bias)
-        certain = model.transition(z, actions)
-    expected = sum(t.weight[j, :3] for t, j in zip(model.encoder.tables, chosen, strict=True))
-    torch.testing.assert_close(certain[..., :3], expected.expand(2, 13, 13, 3), atol=1e-5, rtol=0)
-    torch.testing.assert_close(certain[..., 3:-2], z[..., 3:-2], atol=0, rtol=0)  # context kept
-    with pytest.raises(ValueError, match="categorical_content"):
-        GridModelConfig(channels=8, content_channels=3, categorical_content=True)
+def test_a_recorded_config_drops_retired_options_only_where_they_were_off():
+    """``GridModelConfig.from_json``: a config recorded before options were retired loads when
+    they were off (and fields added since take their defaults); one with a retired option on, or
+    with a key no version had, is refused by name."""
+    from parl.models.grid import RETIRED_OPTIONS
 
-
-@pytest.mark.parametrize("content", [0, 3])
-def test_a_normalised_transition_edits_at_a_scale_independent_of_its_input(content):
-    """``transition_norm``: scaling the latent 1000x leaves the size of T's edit about the same
-    (without the norm it grows with the input: the rolled latent can run away)."""
-    obs = torch.as_tensor(observations(n=2))
-    actions = torch.as_tensor(np.asarray(SCHEMA.token_table[:2]))
-    growth = {}
-    for norm in (False, True):
-        torch.manual_seed(0)
-        cfg = replace(CFG, content_channels=content, content_transition=bool(content))
-        model = GridModel(replace(cfg, transition_norm=norm)).eval()
-        with torch.no_grad():
-            z = model.encoder(obs)
-            edits = [
-                float((model.transition(s * z, actions) - s * z)[..., :-2].norm())
-                for s in (1.0, 1000.0)
-            ]
-        growth[norm] = edits[1] / edits[0]
-    assert growth[True] < 10 < 100 < growth[False]
+    recorded = CFG.to_json()
+    del recorded["agent_start"]  # a field added since
+    old = {**recorded, **RETIRED_OPTIONS}
+    assert GridModelConfig.from_json(old) == CFG
+    with pytest.raises(ValueError, match="context_norm = True"):
+        GridModelConfig.from_json({**old, "context_norm": True})
+    with pytest.raises(ValueError, match="unknown model config keys: chanels"):
+        GridModelConfig.from_json({**recorded, "chanels": 8})

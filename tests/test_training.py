@@ -16,7 +16,7 @@ import parl
 from parl.data.collect import CollectConfig, collect
 from parl.errors import DatasetError, InputError
 from parl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from parl.training.config import TrainConfig
+from parl.training.config import ExportConfig, TrainConfig
 from parl.training.data import load_trajectories, make_batch
 from parl.training.export import export_checkpoint
 from parl.training.train import lr_factor, train
@@ -36,17 +36,50 @@ def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-def tiny_config(dataset: Path, out: Path, **changes) -> TrainConfig:
+def tiny_config(dataset: Path, out: Path, model: dict | None = None, **changes) -> TrainConfig:
+    """``training/tiny.toml`` on ``dataset``, writing to ``out``, with ``model`` changes to its
+    architecture and ``changes`` to the rest."""
     cfg = TrainConfig.load(ROOT / "training" / "tiny.toml")
-    return replace(cfg, dataset=str(dataset), out_dir=str(out), **changes)
+    arch = replace(cfg.model, **(model or {}))
+    return replace(cfg, dataset=str(dataset), out_dir=str(out), model=arch, **changes)
 
 
 def test_configs_load():
-    for path in sorted((ROOT / "training").glob("*.toml")):
+    paths = sorted((ROOT / "training").rglob("*.toml"))
+    assert len(paths) >= 5
+    for path in paths:
         cfg = TrainConfig.load(path)
         assert cfg.dataset and cfg.name, path
+        assert TrainConfig.from_dict(cfg.to_json()) == cfg, path  # what checkpoints record
+    recipe = TrainConfig.load(ROOT / "training/babyai/ablations/two-corridors-reach-targets.toml")
+    assert recipe.model.content_transition and recipe.model.transition_dilations == (1, 1, 1, 1)
+    assert recipe.export.snap_margin == 0.6 and recipe.reach_weight == 1.0
+
+
+def test_a_config_names_its_unknown_or_misplaced_keys(tmp_path):
+    """Top level, ``[model]`` and ``[export]`` each refuse keys they do not have, by name; an
+    architecture key at the top level is pointed to ``[model]``; the schema's fields and a bad
+    value are refused too."""
     with pytest.raises(InputError, match="unknown training config keys: chanels"):
         TrainConfig.from_dict({"chanels": 3})
+    with pytest.raises(InputError, match="channels belong in \\[model\\]"):
+        TrainConfig.from_dict({"channels": 3})
+    path = tmp_path / "bad.toml"
+    path.write_text('name = "x"\n[model]\nchannels = 8\nfeasibility_adittive = true\n')
+    with pytest.raises(
+        InputError, match="bad.toml: unknown \\[model\\] keys: feasibility_adittive"
+    ):
+        TrainConfig.load(path)
+    with pytest.raises(InputError, match="vocab_size come from the dataset's schema"):
+        TrainConfig.from_dict({"model": {"vocab_size": 13}})
+    with pytest.raises(InputError, match="unknown \\[export\\] keys: snap"):
+        TrainConfig.from_dict({"export": {"snap": True}})
+    with pytest.raises(InputError, match="snap_margin must be in \\(0, 1\\)"):
+        TrainConfig.from_dict({"export": {"snap_margin": 1.0}})
+    with pytest.raises(InputError, match="content_transition needs content_channels"):
+        TrainConfig.from_dict({"model": {"content_transition": True}})
+    with pytest.raises(InputError, match="\\[model\\] must be a table"):
+        TrainConfig.from_dict({"model": 3})
 
 
 def test_schedule_warms_up_then_decays():
@@ -87,13 +120,9 @@ def test_loss_falls(tiny_dataset, tmp_path):
     assert ckpt["schema"]["vocabulary"][0] == "<pad>"
 
 
-@pytest.mark.parametrize("noise", [0.0, 0.1])
-def test_resume_continues_identically(tiny_dataset, tmp_path, noise):
-    """Also with ``rollout_noise``: its draws come from the batch's seeded generator."""
-    straight = load_checkpoint(
-        train(tiny_config(tiny_dataset, tmp_path / "a", rollout_noise=noise))
-    )
-    cfg = tiny_config(tiny_dataset, tmp_path / "b", rollout_noise=noise)
+def test_resume_continues_identically(tiny_dataset, tmp_path):
+    straight = load_checkpoint(train(tiny_config(tiny_dataset, tmp_path / "a")))
+    cfg = tiny_config(tiny_dataset, tmp_path / "b")
     first = load_checkpoint(train(cfg, stop_after=1))
     assert first["epoch"] == 1
     resumed = load_checkpoint(train(cfg, resume=True))
@@ -109,11 +138,9 @@ def test_export_and_cli(tiny_dataset, tmp_path):
     runner = CliRunner()
     from parl.cli import app
 
-    config = tmp_path / "tiny.toml"
-    config.write_text(
-        (ROOT / "training" / "tiny.toml").read_text() + f'\nout_dir = "{tmp_path / "run"}"\n'
-    )
+    config = ROOT / "training" / "tiny.toml"
     args = ["train", str(config), "--dataset", str(tiny_dataset), "--epochs", "2"]
+    args += ["--out-dir", str(tmp_path / "run")]
     res = runner.invoke(app, [*args, "--stop-after", "1"])
     assert res.exit_code == 0, res.output
     ckpt = torch.load(tmp_path / "run" / "last.pt", weights_only=False)
@@ -144,7 +171,7 @@ def test_bad_input(tiny_dataset, tmp_path):
     last = train(cfg)
     # resuming with another architecture names what it expected and what it found
     with pytest.raises(CheckpointError, match="expected .*channels.*found"):
-        train(replace(cfg, channels=12, epochs=2), resume=True)
+        train(replace(cfg, model=replace(cfg.model, channels=12), epochs=2), resume=True)
     ckpt = load_checkpoint(last)
     foreign = tmp_path / "foreign.pt"
     save_checkpoint(foreign, {**ckpt, "architecture": "object"})
@@ -202,16 +229,9 @@ def test_a_tiny_model_fits_feasibility(tiny_dataset):
 
 
 def test_a_conjunctive_query_model_trains_and_exports(tiny_dataset, tmp_path):
-    cfg = tiny_config(
-        tiny_dataset,
-        tmp_path / "conjunctive",
-        epochs=1,
-        feasibility_keys=False,
-        feasibility_conjunctive=True,
-        feasibility_reach_gate=True,
-        flood_from_reach=True,
-        agent_start=True,
-    )
+    model = dict(feasibility_keys=False, feasibility_conjunctive=True)
+    model |= dict(feasibility_reach_gate=True, flood_from_reach=True, agent_start=True)
+    cfg = tiny_config(tiny_dataset, tmp_path / "conjunctive", model, epochs=1)
     last = train(cfg)
     recorded = load_checkpoint(last)["model_config"]
     assert recorded["feasibility_conjunctive"] and recorded["feasibility_reach_gate"]
@@ -219,35 +239,7 @@ def test_a_conjunctive_query_model_trains_and_exports(tiny_dataset, tmp_path):
     manifest = json.loads((bundle / "manifest.json").read_text())
     assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4
     with pytest.raises(InputError, match="content_transition"):  # no content channels to snap
-        export_checkpoint(last, tmp_path / "snapped", snap_content=True)
-
-
-def test_rollout_noise_perturbs_only_the_rolled_content_and_still_fits(tiny_dataset, tmp_path):
-    """``rollout_noise``: the noise lands on the content channels of the rolled latents, scaled
-    by their RMS (context and flood untouched), changes what is learned, and the model still fits
-    (validation, which rolls without noise, falls)."""
-    from parl.models.grid import GridModel, GridModelConfig
-    from parl.training.train import Rollout
-
-    model = GridModel(GridModelConfig(channels=8, content_channels=3, content_transition=True))
-    rollout = Rollout(model, 0.0, noise=0.5)
-    z = torch.randn(2, 13, 13, 8)
-    noise = torch.randn(2, 13, 13, 3)
-    out = rollout.perturb(z, noise)
-    torch.testing.assert_close(out[..., 3:], z[..., 3:], rtol=0, atol=0)
-    rms = z[..., :3].pow(2).flatten(1).mean(1).sqrt()
-    torch.testing.assert_close(out[..., :3] - z[..., :3], 0.5 * rms[:, None, None, None] * noise)
-    changes = dict(epochs=3, val_fraction=0.1, lr=1e-2, content_channels=3)
-    changes |= dict(content_transition=True, transition_dilations=[1, 1, 1, 1])
-    runs = {}
-    for noise_ in (0.0, 0.2):
-        cfg = tiny_config(tiny_dataset, tmp_path / f"n{noise_}", rollout_noise=noise_, **changes)
-        runs[noise_] = load_checkpoint(train(cfg))
-    h = runs[0.2]["history"]
-    assert h[-1]["val_loss"] < 0.8 * h[0]["val_loss"]
-    assert h[-1]["val_loss"] != runs[0.0]["history"][-1]["val_loss"]
-    with pytest.raises(InputError, match="rollout_noise"):
-        train(tiny_config(tiny_dataset, tmp_path / "bad", rollout_noise=-1.0))
+        export_checkpoint(last, tmp_path / "snapped", snap_margin=0.5)
 
 
 def test_withheld_combinations_are_never_labelled():
@@ -261,30 +253,64 @@ def test_withheld_combinations_are_never_labelled():
     assert [str(schema.actions[i]) for i in left_out] == ["(pick-up red key)"]
 
 
-def test_a_content_channel_model_trains_and_exports(tiny_dataset, tmp_path):
+def test_a_content_channel_model_trains_and_exports_as_its_recipe_says(tiny_dataset, tmp_path):
+    """The recipe's ``[export] snap_margin`` is recorded and used by ``parl export``; a call can
+    override the margin or turn snapping off, and snapping without any margin is refused."""
+    model = dict(content_channels=3, content_transition=True)
+    model |= dict(flood_from_reach=True, agent_start=True)
     cfg = tiny_config(
-        tiny_dataset,
-        tmp_path / "content",
-        epochs=1,
-        content_channels=3,
-        content_transition=True,
-        transition_norm=True,
-        feasibility_additive=True,
-        context_norm=True,
-        categorical_content=True,
-        flood_from_reach=True,
-        agent_start=True,
+        tiny_dataset, tmp_path / "content", model, epochs=1, export=ExportConfig(snap_margin=0.5)
     )
     last = train(cfg)
-    recorded = load_checkpoint(last)["model_config"]
-    assert recorded["content_channels"] == 3 and recorded["transition_norm"]
-    assert recorded["feasibility_additive"] and recorded["context_norm"]
-    assert recorded["categorical_content"] and recorded["flood_from_reach"]
-    assert recorded["agent_start"]
-    for snap, margin in ((False, 1.0), (True, 1.0), (True, 0.5)):
-        out = tmp_path / f"bundle-{snap}-{margin}"
-        bundle = export_checkpoint(last, out, snap_content=snap, snap_margin=margin)
-        manifest = json.loads((bundle / "manifest.json").read_text())
+    ckpt = load_checkpoint(last)
+    assert ckpt["model_config"]["content_channels"] == 3 and ckpt["model_config"]["agent_start"]
+    assert ckpt["config"]["export"] == {"snap_margin": 0.5}
+    runner = CliRunner()
+    from parl.cli import app
+
+    for flags, margin in (
+        ([], 0.5),
+        (["--snap-margin", "0.7"], 0.7),
+        (["--no-snap-content"], None),
+    ):
+        out = tmp_path / f"bundle-{margin}"
+        res = runner.invoke(app, ["export", str(last), str(out), *flags])
+        assert res.exit_code == 0, res.output
+        manifest = json.loads((out / "manifest.json").read_text())
         assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4
-        assert manifest["training"]["snap_content"] is snap
-        assert manifest["training"]["snap_margin"] == (margin if snap else None)
+        assert manifest["training"]["snap_content"] is (margin is not None)
+        assert manifest["training"]["snap_margin"] == margin
+    with pytest.raises(InputError, match="turned off"):
+        export_checkpoint(last, tmp_path / "x", snap=False, snap_margin=0.5)
+    # the same checkpoint recorded without an [export] margin: --snap-content needs one
+    unset = tmp_path / "unset.pt"
+    save_checkpoint(unset, {**ckpt, "config": {**ckpt["config"], "export": {}}})
+    res = runner.invoke(app, ["export", str(unset), str(tmp_path / "y"), "--snap-content"])
+    assert res.exit_code == 2 and "needs a margin" in res.output, res.output
+    unsnapped = json.loads((export_checkpoint(unset, tmp_path / "z") / "manifest.json").read_text())
+    assert unsnapped["training"]["snap_margin"] is None
+
+
+def test_a_checkpoint_recorded_with_retired_options(tiny_dataset, tmp_path):
+    """An old checkpoint that recorded retired options as off still exports and resumes; one
+    that used a retired model option is refused by name, and a run trained with a retired
+    training option cannot be resumed."""
+    from parl.models.grid import RETIRED_OPTIONS
+    from parl.training.checkpoint import RETIRED_TRAINING_OPTIONS
+
+    cfg = tiny_config(tiny_dataset, tmp_path / "run", epochs=1)
+    last = train(cfg)
+    ckpt = load_checkpoint(last)
+    off = {**ckpt["model_config"], **RETIRED_OPTIONS}
+    save_checkpoint(last, {**ckpt, "model_config": off})
+    export_checkpoint(last, tmp_path / "bundle")
+    for name in RETIRED_OPTIONS:
+        used = tmp_path / f"{name}.pt"
+        save_checkpoint(used, {**ckpt, "model_config": {**off, name: True}})
+        with pytest.raises(CheckpointError, match=f"{name} = True: retired"):
+            export_checkpoint(used, tmp_path / name)
+    save_checkpoint(last, {**ckpt, "config": {**ckpt["config"], **RETIRED_TRAINING_OPTIONS}})
+    assert load_checkpoint(train(replace(cfg, epochs=2), resume=True))["epoch"] == 2
+    save_checkpoint(last, {**ckpt, "config": {**ckpt["config"], "rollout_noise": 0.1}})
+    with pytest.raises(CheckpointError, match="rollout_noise = 0.1: retired"):
+        train(replace(cfg, epochs=2), resume=True)

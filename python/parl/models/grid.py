@@ -22,7 +22,7 @@ Latents are channels-last ``[batch, 13, 13, C]`` (the paper's H x W x C); action
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import torch
@@ -38,6 +38,16 @@ CHANNEL_SIZES = (16, 8, 4, 16, 8)
 #: Smallest facing value the reach gate takes the log of (a cell out of reach scores log 1e-4).
 GATE_FLOOR = 1e-4
 
+#: Options earlier versions of :class:`GridModelConfig` had, with the value that switched them off:
+#: a checkpoint recording one at that value still loads (the key is dropped); any other value
+#: describes a model this code cannot build.
+RETIRED_OPTIONS: dict[str, object] = {
+    "feasibility_additive": False,
+    "transition_norm": False,
+    "context_norm": False,
+    "categorical_content": False,
+}
+
 
 @dataclass(frozen=True)
 class GridModelConfig:
@@ -51,7 +61,6 @@ class GridModelConfig:
     feasibility_channels: int = 16  # key width per feasibility head
     feasibility_heads: int = 8  # match heads of the feasibility model
     feasibility_keys: bool = True  # project cells to keys per pair (False: match the latent)
-    feasibility_additive: bool = False  # each word adds to every match score (novel combinations)
     feasibility_conjunctive: bool = False  # a cell's match is the product of its words' matches
     feasibility_reach_gate: bool = False  # a cell's match also times its facing flood channel
     word_dim: int = 32  # word embedding size
@@ -59,9 +68,6 @@ class GridModelConfig:
     flood_steps: int = 40  # propagation steps of the reachability channel (0 = none)
     content_channels: int = 0  # latent channels that are the cell's own embedding (0 = none)
     content_transition: bool = False  # T rewrites only the content from content and reach
-    transition_norm: bool = False  # T's blocks normalise each cell's input (pre-norm)
-    context_norm: bool = False  # phi's context channels normalised per cell (bounded scale)
-    categorical_content: bool = False  # T predicts next cell indices; content = their embedding
     flood_from_reach: bool = False  # T floods from the previous reach, not a learned start cell
     agent_start: bool = False  # phi floods from the agent's cell, not a learned start cell
     grid: tuple[int, int] = (13, 13)  # observation height and width
@@ -77,16 +83,14 @@ class GridModelConfig:
             raise ValueError("content_channels must leave room for the 2 flood channels")
         if self.content_transition and not (self.content_channels and self.flood_steps):
             raise ValueError("content_transition needs content_channels and the flood")
-        if self.categorical_content and not self.content_transition:
-            raise ValueError("categorical_content needs content_transition")
         if self.flood_from_reach and not self.flood_steps:
             raise ValueError("flood_from_reach needs the flood (flood_steps > 0)")
         if self.agent_start and not self.flood_steps:
             raise ValueError("agent_start needs the flood (flood_steps > 0)")
-        if self.feasibility_conjunctive and (self.feasibility_keys or self.feasibility_additive):
+        if self.feasibility_conjunctive and self.feasibility_keys:
             raise ValueError(
                 "feasibility_conjunctive matches the latent per word: it needs"
-                " feasibility_keys = false and feasibility_additive = false"
+                " feasibility_keys = false"
             )
         if self.feasibility_reach_gate and not (self.feasibility_conjunctive and self.flood_steps):
             raise ValueError(
@@ -101,6 +105,23 @@ class GridModelConfig:
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
 
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> GridModelConfig:
+        """A recorded :meth:`to_json`: fields added since take their defaults, and options since
+        retired are dropped where they were off; raises ``ValueError`` naming any other key."""
+        retired = RETIRED_OPTIONS.items()
+        used = [f"{k} = {data[k]!r}" for k, off in retired if data.get(k, off) != off]
+        if used:
+            raise ValueError(
+                f"the model was built with {', '.join(used)}: retired option(s) this version"
+                " cannot build; retrain without them"
+            )
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known - set(RETIRED_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown model config keys: {', '.join(unknown)}")
+        return cls(**{k: v for k, v in data.items() if k in known})
+
 
 class ResBlock(nn.Module):
     """``x + conv1x1(relu(conv3x3_d(relu(x))))``, the 3x3 conv dilated by ``d``."""
@@ -112,17 +133,6 @@ class ResBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return x + self.b(torch.relu(self.a(torch.relu(x))))
-
-
-class CellNorm(nn.Module):
-    """Layer norm over the channels of each cell of a channels-first map ``[B, C, H, W]``."""
-
-    def __init__(self, channels: int) -> None:
-        super().__init__()
-        self.norm = nn.LayerNorm(channels)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.norm(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
 
 
 def cross_max(x: torch.Tensor) -> torch.Tensor:
@@ -180,10 +190,6 @@ class GridEncoder(nn.Module):
 
     With ``agent_start`` the flood starts at the agent's cell (read from the observation) instead of
     a learned start gate, which an unseen cell can open (the red key, after ``flood_from_reach``).
-
-    With ``context_norm`` the other channels (the context, not the content nor the flood) are
-    normalised per cell, without a learned gain: the L2 target ``phi(s')`` is detached, so nothing
-    else bounds their scale, and two content-transition schedules diverged with it growing to 1e8.
     """
 
     def __init__(self, cfg: GridModelConfig) -> None:
@@ -194,9 +200,7 @@ class GridEncoder(nn.Module):
         self.out = nn.Conv2d(c, c, 1)
         gate_inputs = self.content or c
         self.flood = Flood(gate_inputs, cfg.flood_steps) if cfg.flood_steps else None
-        self.context_norm = cfg.context_norm
         self.agent_start = cfg.agent_start
-        self.context = (self.content, c - (2 if self.flood is not None else 0))  # [lo, hi)
 
     def embed(self, idx: torch.Tensor) -> torch.Tensor:
         """Cell values ``[..., channels]`` (int) -> each cell's own embedding ``[..., C]``, the
@@ -210,20 +214,11 @@ class GridEncoder(nn.Module):
         idx = observation.long()
         x = self.embed(idx).permute(0, 3, 1, 2)
         h = x + self.out(torch.relu(self.blocks(x)))
-        if self.context_norm:
-            h = self._normalise_context(h)
         start = (idx[..., 0] == AGENT_TYPE).float()[:, None] if self.agent_start else None
         if self.content:
             k = self.content
             return with_flood(torch.cat([x[:, :k], h[:, k:]], 1), self.flood, x[:, :k], start)
         return with_flood(h, self.flood, gates_from=x, start=start)
-
-    def _normalise_context(self, h: torch.Tensor) -> torch.Tensor:
-        """``h [B, C, H, W]`` with channels ``content .. C - 2`` normalised per cell."""
-        lo, hi = self.context
-        context = h[:, lo:hi].permute(0, 2, 3, 1)
-        context = nn.functional.layer_norm(context, (hi - lo,)).permute(0, 3, 1, 2)
-        return torch.cat([h[:, :lo], context, h[:, hi:]], 1)
 
 
 class ActionWords(nn.Module):
@@ -251,18 +246,6 @@ class GridTransition(nn.Module):
     rewrite only the content (``y + conv1x1(relu(FiLM(conv3x3_d([y, reach]))))``); the context
     channels pass through. An edit then depends on what the cells around hold, not on where
     they lie in the training scenes (a door between two corridor rooms opens like one off the hall).
-    With ``transition_norm`` each block reads its input normalised per cell (``relu(norm(x))``
-    for ``relu(x)``): a block's edit then has a scale set by its weights, not by its input's, so
-    the latent cannot grow geometrically over the rolled blocks (an unnormalised 8-epoch schedule
-    diverged, its rolled latent reaching 1e9).
-
-    With ``categorical_content`` the blocks' output is read as logits over each cell's next
-    observation indices (type, colour, state, carried type and colour: :meth:`predict` returns
-    them, and training adds their cross-entropy against the next observation), and the new content
-    is the expected embedding under them, through ``phi``'s own tables (detached: moving the
-    tables together would be a cheaper way to lower the latent loss). A rolled content is then
-    always a mixture of the embeddings of real cells, which the shared flood gates and the
-    feasibility model have seen, instead of a vector that drifts from them step after step.
 
     With ``flood_from_reach`` the new reach is flooded from the previous one (the agent ends an
     abstract action inside the region it could walk to, and no action here closes a way) through
@@ -271,12 +254,7 @@ class GridTransition(nn.Module):
     (0.55-0.68 after the first door opened), so the flood reached the key behind locked doors.
     """
 
-    def __init__(
-        self,
-        cfg: GridModelConfig,
-        flood: Flood | None = None,
-        tables: nn.ModuleList | None = None,
-    ) -> None:
+    def __init__(self, cfg: GridModelConfig, flood: Flood | None = None) -> None:
         super().__init__()
         c, self.content = cfg.channels, cfg.content_channels
         self.content_only = cfg.content_transition
@@ -287,54 +265,33 @@ class GridTransition(nn.Module):
         )
         self.film = nn.ModuleList(nn.Linear(2 * cfg.word_dim, 2 * c) for _ in self.a)
         self.b = nn.ModuleList(nn.Conv2d(c, outputs, 1) for _ in self.a)
-        self.norms = (
-            nn.ModuleList(CellNorm(inputs) for _ in self.a) if cfg.transition_norm else None
-        )
         if self.content:
             self.flood = flood
         else:
             self.flood = Flood(c, cfg.flood_steps) if cfg.flood_steps else None
         self.from_reach = cfg.flood_from_reach
         self.codebook: torch.Tensor | None = None  # see :meth:`snap_content`
-        self.margin = 1.0
-        self.tables = tables if cfg.categorical_content else None  # phi's, shared
-        if self.tables is not None:
-            self.sizes = [t.num_embeddings for t in self.tables]
-            self.categories = nn.Conv2d(self.content + 2, sum(self.sizes), 1)
+        self.margin = 0.0
 
-    def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.predict(latent, action)[0]
-
-    def snap_content(
-        self, encoder: GridEncoder, cells: torch.Tensor | None, margin: float = 1.0
-    ) -> None:
+    def snap_content(self, encoder: GridEncoder, cells: torch.Tensor, margin: float) -> None:
         """From now on write each cell's predicted content as the nearest of the contents of
         ``cells`` (int ``[N, 5]`` observation values), embedded by ``encoder`` (``phi``), where
-        that nearest is closer than ``margin`` times the runner-up (``1`` snaps every cell);
-        ``None`` turns it off.
+        that nearest is closer than ``margin`` (in (0, 1)) times the runner-up.
 
         An inference-time projection for the content transition: its rolled content then stays
         on the set of real cells' embeddings step after step, instead of drifting off it beyond
-        the 3 actions of the training rollouts (where the goal's pick-up was underrated). With
-        ``margin < 1`` a cell between two codes (one an action is changing, often) keeps T's
-        blend instead of committing to one of them.
+        the 3 actions of the training rollouts. A cell between two codes (often one an action is
+        changing) keeps T's blend instead of committing to one of them.
         """
-        if cells is None:
-            self.codebook = None
-            return
-        if not 0.0 < margin <= 1.0:
-            raise ValueError(f"the snapping margin must be in (0, 1], got {margin}")
+        if not 0.0 < margin < 1.0:
+            raise ValueError(f"the snapping margin must be in (0, 1), got {margin}")
         if not self.content_only:
             raise ValueError("snap_content needs the content transition (content_transition)")
         self.margin = margin
         with torch.no_grad():
             self.codebook = encoder.embed(cells.long())[:, : self.content].clone()
 
-    def predict(
-        self, latent: torch.Tensor, action: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """The next latent, and with ``categorical_content`` the logits ``[B, sum(sizes), H, W]``
-        of each cell's next observation indices (``None`` otherwise)."""
+    def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         words = self.words(action)
         x = latent.permute(0, 3, 1, 2)
         k, reach = self.content, x[:, -2:]
@@ -342,35 +299,23 @@ class GridTransition(nn.Module):
         for i, (a, film, b) in enumerate(zip(self.a, self.film, self.b, strict=True)):
             gamma, beta = film(words[:, i])[:, :, None, None].chunk(2, dim=1)
             seen = torch.cat([y, reach], 1) if self.content_only else y
-            if self.norms is not None:
-                seen = self.norms[i](seen)
             y = y + b(torch.relu(a(torch.relu(seen)) * (1 + gamma) + beta))
-        logits = None
-        if self.tables is not None:
-            logits = self.categories(torch.cat([y, reach], 1))
-            y = sum(
-                torch.einsum("bnhw,nk->bkhw", part.softmax(1), table.weight[:, :k].detach())
-                for part, table in zip(logits.split(self.sizes, 1), self.tables, strict=True)
-            )
         if self.codebook is not None:
             y = snap(y, self.codebook, self.margin)
         out = torch.cat([y, x[:, k:]], 1) if self.content_only else y
         start = x[:, -2:-1] if self.from_reach else None
-        return with_flood(out, self.flood, out[:, :k] if k else None, start), logits
+        return with_flood(out, self.flood, out[:, :k] if k else None, start)
 
 
-def snap(content: torch.Tensor, codebook: torch.Tensor, margin: float = 1.0) -> torch.Tensor:
+def snap(content: torch.Tensor, codebook: torch.Tensor, margin: float) -> torch.Tensor:
     """Each cell of ``content [B, k, H, W]`` replaced by its nearest row of ``codebook [N, k]``
-    where that row is closer than ``margin`` times the second nearest (every cell at ``1``)."""
+    where that row is closer than ``margin`` times the second nearest."""
     k, H, W = content.shape[1:]
     flat = content.permute(0, 2, 3, 1).reshape(-1, k)
-    distance = (codebook * codebook).sum(-1) - 2 * flat @ codebook.T  # + |flat|^2, the same per row
-    if margin >= 1.0:
-        nearest = codebook[distance.argmin(-1)]
-    else:  # squared distances: d1 < m d2  <=>  d1^2 < m^2 d2^2
-        two = torch.topk(distance + (flat * flat).sum(-1, keepdim=True), 2, dim=-1, largest=False)
-        sure = two.values[:, :1] < margin * margin * two.values[:, 1:]
-        nearest = torch.where(sure, codebook[two.indices[:, 0]], flat)
+    squared = (codebook * codebook).sum(-1) - 2 * flat @ codebook.T + (flat * flat).sum(-1)[:, None]
+    two = torch.topk(squared, 2, dim=-1, largest=False)  # d1 < m d2  <=>  d1^2 < m^2 d2^2
+    sure = two.values[:, :1] < margin * margin * two.values[:, 1:]
+    nearest = torch.where(sure, codebook[two.indices[:, 0]], flat)
     return nearest.reshape(-1, H, W, k).permute(0, 3, 1, 2)
 
 
@@ -388,20 +333,12 @@ class GridFeasibility(nn.Module):
     the K word embeddings. (A stack of K FiLM'd ReLU layers, as the paper describes, settled on
     the base rate here: every cell died under the ReLUs before the action mattered.)
 
-    With ``feasibility_additive``, ``gamma, beta`` are linear in the words (each word adds its
-    own match terms: colour, type and verb) and the MLP reads only the pooled scores: a cell's
-    score for ``(pick-up red key)`` is its "red" score plus its "key" score, each learned from
-    other combinations, and one threshold on the pooled scores serves every action. An action
-    never seen in training (the red key) is then judged by the same rule as the seen ones, where
-    an MLP of the words' embedding gives it an untrained query.
-
     With ``feasibility_conjunctive`` each word ``w`` of the action has its own linear match
     ``t_hw = gamma_hw . z_cell + beta_hw`` per head, and a cell's score is
     ``sum_w log sigmoid(t_hw)``: the log of a product of per-word probabilities (a noisy AND), so
     a cell scores high for ``(pick-up red key)`` only where it is red *and* a key *and* can be
-    picked up, each judged by a term learned from other combinations. (The additive query let
-    one strong word make up for a missing one: a red ball, or an unreachable key.) The MLP again
-    reads only the pooled scores.
+    picked up, each judged by a term learned from other combinations. The MLP reads only the
+    pooled scores, so an action never seen in training is judged by the same rule as the others.
 
     With ``feasibility_reach_gate`` (on the conjunctive query) each cell's product also has the
     factor ``face(cell)``, the latent's last (flood) channel, detached: every action here acts on
@@ -421,18 +358,15 @@ class GridFeasibility(nn.Module):
             self.width = cfg.channels
             hf = self.heads * self.width
         self.keys = nn.Linear(cfg.channels, hf) if cfg.feasibility_keys else nn.Identity()
-        self.additive = cfg.feasibility_additive
         self.conjunctive = cfg.feasibility_conjunctive
         self.reach_gate = cfg.feasibility_reach_gate
         if self.conjunctive:  # one match per word: applied to each word's embedding
             self.query: nn.Module = nn.Linear(cfg.word_dim, hf + self.heads)
-        elif self.additive:
-            self.query = nn.Linear(e, hf + self.heads)
         else:
             self.query = nn.Sequential(
                 nn.Linear(e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, hf + self.heads)
             )
-        pooled_inputs = self.heads if self.additive or self.conjunctive else self.heads + e
+        pooled_inputs = self.heads if self.conjunctive else self.heads + e
         self.mlp = nn.Sequential(
             nn.Linear(pooled_inputs, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, 1)
         )
@@ -481,9 +415,9 @@ class GridFeasibility(nn.Module):
         return per_cell.amax(dim=-2)
 
     def _decide(self, pooled: torch.Tensor, e: torch.Tensor | None) -> torch.Tensor:
-        """Logits ``[...]`` from the pooled head scores ``[..., heads]`` (and, unless additive
-        or conjunctive, the action embedding ``e``)."""
-        inputs = pooled if e is None or self.additive else torch.cat([pooled, e], dim=-1)
+        """Logits ``[...]`` from the pooled head scores ``[..., heads]`` (and, unless
+        conjunctive, the action embedding ``e``)."""
+        inputs = pooled if e is None else torch.cat([pooled, e], dim=-1)
         return self.mlp(inputs).squeeze(-1)
 
     def head(self, keys: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -549,9 +483,7 @@ class GridModel(nn.Module):
         super().__init__()
         self.cfg = cfg or GridModelConfig()
         self.encoder = GridEncoder(self.cfg)
-        self.transition = GridTransition(
-            self.cfg, flood=self.encoder.flood, tables=self.encoder.tables
-        )
+        self.transition = GridTransition(self.cfg, flood=self.encoder.flood)
         self.feasibility = GridFeasibility(self.cfg)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:

@@ -14,6 +14,10 @@ from parl.models.grid import GridModel, GridModelConfig
 FORMAT = "parl-checkpoint/1"
 ARCHITECTURE = "grid"
 
+#: Training options earlier versions had, with the value that switched them off: a run recorded
+#: with one on cannot be resumed identically (its weights still load and export).
+RETIRED_TRAINING_OPTIONS: dict[str, object] = {"rollout_noise": 0.0, "target_grad": False}
+
 
 class CheckpointError(BundleError):
     """A training checkpoint that is missing, foreign, or from another architecture."""
@@ -52,11 +56,13 @@ def model_from_checkpoint(
     ckpt: dict[str, Any], where: str = "checkpoint"
 ) -> tuple[GridModel, ActionSchema]:
     """The model and its schema; a state dict that does not fit the config is an error."""
+    if "model_config" not in ckpt:
+        raise CheckpointError(f"{where}: no model config")
+    cfg = read_model_config(ckpt["model_config"], where)
     try:
-        cfg = GridModelConfig(**ckpt["model_config"])
         schema = ActionSchema.from_json(ckpt["schema"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"{where}: bad model config or schema: {exc}") from exc
+        raise CheckpointError(f"{where}: bad schema: {exc}") from exc
     model = GridModel(cfg)
     check_state_dict(model, ckpt.get("model", {}), where)
     model.load_state_dict(ckpt["model"])
@@ -65,6 +71,33 @@ def model_from_checkpoint(
             f"{where}: model has {cfg.vocab_size} words, its schema {len(schema.vocabulary)}"
         )
     return model, schema
+
+
+def read_model_config(recorded: Any, where: str) -> GridModelConfig:
+    """A checkpoint's model config (:meth:`GridModelConfig.from_json`); raises
+    :class:`CheckpointError` naming a retired option it used, or what else is wrong."""
+    if not isinstance(recorded, dict):
+        raise CheckpointError(f"{where}: bad model config: {recorded!r}")
+    try:
+        return GridModelConfig.from_json(recorded)
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{where}: bad model config: {exc}") from exc
+
+
+def check_training_options(ckpt: dict[str, Any], where: str) -> None:
+    """Raise :class:`CheckpointError` if the run was trained with a retired training option on
+    (resuming it would silently train another way)."""
+    recorded = ckpt.get("config") or {}
+    used = [
+        f"{k} = {recorded[k]!r}"
+        for k, off in RETIRED_TRAINING_OPTIONS.items()
+        if recorded.get(k, off) != off
+    ]
+    if used:
+        raise CheckpointError(
+            f"{where} was trained with {', '.join(used)}: retired option(s) this version cannot"
+            " train with, so the run cannot be resumed (its weights still load and export)"
+        )
 
 
 def check_state_dict(model: torch.nn.Module, state: dict[str, Any], where: str) -> None:

@@ -33,17 +33,19 @@ def train_command(
 
     For several processes: torchrun --nproc_per_node 2 -m parl.training.train CONFIG
     """
+    from dataclasses import replace
+
     from parl.training.config import TrainConfig
     from parl.training.train import train
 
     try:
         cfg = TrainConfig.load(config)
         if epochs is not None:
-            cfg.epochs = epochs
+            cfg = replace(cfg, epochs=epochs)
         if out_dir is not None:
-            cfg.out_dir = str(out_dir)
+            cfg = replace(cfg, out_dir=str(out_dir))
         if dataset is not None:
-            cfg.dataset = str(dataset)
+            cfg = replace(cfg, dataset=str(dataset))
         last = train(cfg, resume=resume, stop_after=stop_after)
     except ParlError as exc:
         _fail(exc)
@@ -55,20 +57,22 @@ def export_command(
     checkpoint: Annotated[Path, typer.Argument(help="checkpoint written by parl train")],
     directory: Annotated[Path, typer.Argument(help="bundle directory to write")],
     snap_content: Annotated[
-        bool,
+        bool | None,
         typer.Option(
-            "--snap-content",
+            "--snap-content/--no-snap-content",
             help="snap each rolled cell's content to the nearest real cell's embedding"
-            " (content-transition models)",
+            " (content-transition models; needs a margin) or not; default: as the recipe's"
+            " [export] table says",
+            show_default=False,
         ),
-    ] = False,
+    ] = None,
     snap_margin: Annotated[
-        float,
+        float | None,
         typer.Option(
-            help="with --snap-content, snap a cell only where its nearest real cell is closer"
-            " than this times the runner-up (1 snaps every cell)",
+            help="snap a cell only where its nearest real cell is closer than this (in (0, 1))"
+            " times the runner-up; overrides the recipe's [export] snap_margin",
         ),
-    ] = 1.0,
+    ] = None,
 ) -> None:
     """Export a checkpoint to a bundle (encoder, feasibility, transition ONNX + manifest)."""
     from parl.training.export import export_checkpoint

@@ -1,4 +1,8 @@
-"""The training config: one dataclass, one doc line per field, loaded from TOML (``training/``).
+"""The training config: frozen dataclasses, one doc line per field, read from TOML recipes.
+
+A recipe's top-level keys are :class:`TrainConfig`'s; its ``[model]`` table is the architecture
+(:class:`parl.models.grid.GridModelConfig`, less the two fields the dataset's schema sets) and its
+``[export]`` table how ``parl export`` writes the bundle (:class:`ExportConfig`).
 
 Defaults follow the paper's table of parameters (Adam, gradient clip 1.0, batch 32, focal loss
 with gamma 2, linear warm-up then cosine decay, plans of at most 6 actions) except where the
@@ -14,9 +18,24 @@ from pathlib import Path
 from typing import Any
 
 from parl.errors import InputError
+from parl.models.grid import GridModelConfig
+
+#: :class:`GridModelConfig` fields set from the dataset's schema at train time, not in ``[model]``.
+SCHEMA_FIELDS = ("vocab_size", "max_tokens")
 
 
-@dataclass
+@dataclass(frozen=True)
+class ExportConfig:
+    """How ``parl export`` writes the bundle of a checkpoint, unless its command line overrides."""
+
+    snap_margin: float | None = None  # snap rolled content to real cells (in (0, 1)); None: off
+
+    def __post_init__(self) -> None:
+        if self.snap_margin is not None and not 0.0 < self.snap_margin < 1.0:
+            raise InputError(f"[export] snap_margin must be in (0, 1), got {self.snap_margin}")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything ``parl train`` needs; every field can be set in the TOML file."""
 
@@ -29,18 +48,8 @@ class TrainConfig:
     val_fraction: float = 0.05  # share of trajectories held out for validation
     max_trajectories: int = 0  # use only the first N trajectories (0 = all)
     vocabulary: list[str] = field(default_factory=list)  # expected schema words ([] = any)
-    # model
-    channels: int = 32  # latent channels C of the 13x13xC map
-    feasibility_channels: int = 16  # key width per feasibility head
-    feasibility_heads: int = 8  # match heads of the feasibility model
-    feasibility_keys: bool = True  # per-pair key projection (False: heads match the latent)
-    feasibility_additive: bool = False  # match scores linear in the words; MLP of scores only
-    feasibility_conjunctive: bool = False  # a cell's match: product of per-word matches (AND)
-    feasibility_reach_gate: bool = False  # ... times the flood's facing channel (conjunctive)
-    encoder_dilations: list[int] = field(default_factory=lambda: [1, 2, 4, 8, 1, 2, 4, 8])  # phi
-    transition_dilations: list[int] = field(default_factory=lambda: [1, 2, 4, 8])  # T, one per word
-    word_dim: int = 32  # action word embedding size
-    mlp_hidden: int = 64  # hidden units of the feasibility MLP
+    model: GridModelConfig = field(default_factory=GridModelConfig)  # architecture ([model])
+    export: ExportConfig = field(default_factory=ExportConfig)  # bundle settings ([export])
     # optimisation
     epochs: int = 20  # passes over the training trajectories (paper: 2000)
     batch_size: int = 32  # trajectories per step and process
@@ -52,21 +61,10 @@ class TrainConfig:
     # loss
     max_suffix: int = 6  # roll the transition over at most this many actions (paper: 6)
     latent_weight: float = 1.0  # weight of the latent L2 term
-    rollout_noise: float = 0.0  # Gaussian noise x content RMS on each rolled latent (robust T)
-    target_grad: bool = False  # let the L2 term's gradient reach phi(s') too (collapse-prone)
     focal_gamma: float = 2.0  # focal loss gamma (0 = binary cross-entropy)
     dense_actions: int = 8  # extra labelled actions per rolled state (0 = dataset labels only)
     dense_weight: float = 1.0  # weight of the feasibility loss on the extra actions
-    reach_weight: float = 0.0  # BCE of the latent's 2 flood channels vs true reachability
-    flood_steps: int = 40  # propagation steps of the model's reachability channels (0 = none)
-    content_channels: int = 0  # latent channels holding each cell's own embedding (flood gates)
-    content_transition: bool = False  # the transition rewrites only the content channels
-    transition_norm: bool = False  # the transition's blocks normalise each cell's input
-    context_norm: bool = False  # phi's context channels normalised per cell (bounds the latent)
-    categorical_content: bool = False  # T predicts each cell's next indices (content transition)
-    category_weight: float = 1.0  # weight of the cross-entropy of those against the next state
-    flood_from_reach: bool = False  # T floods from the previous reach (no learned start cell)
-    agent_start: bool = False  # phi floods from the agent's cell (no learned start cell)
+    reach_weight: float = 0.0  # BCE of the flood channels vs true reachability (privileged)
     # machine
     threads: int = 2  # torch intra-op threads per process
     progress: bool = True  # show a tqdm progress bar
@@ -76,19 +74,31 @@ class TrainConfig:
         return Path(self.out_dir or f"runs/{self.name}")
 
     def to_json(self) -> dict[str, Any]:
-        return asdict(self)
+        """The config as :meth:`from_dict` reads it back (the model without its schema fields)."""
+        out = asdict(self)
+        out["model"] = {k: v for k, v in out["model"].items() if k not in SCHEMA_FIELDS}
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
+        """A config from top-level keys and the ``model`` and ``export`` tables; an unknown key
+        anywhere is an :class:`InputError` naming it."""
+        data = dict(data)
+        model = _table(data.pop("model", {}), "[model]", GridModelConfig, SCHEMA_FIELDS)
+        export = _table(data.pop("export", {}), "[export]", ExportConfig)
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
         if unknown:
-            raise InputError(f"unknown training config keys: {', '.join(unknown)}")
-        return cls(**data)
+            misplaced = [k for k in unknown if k in {f.name for f in fields(GridModelConfig)}]
+            hint = f" ({', '.join(misplaced)} belong in [model])" if misplaced else ""
+            raise InputError(f"unknown training config keys: {', '.join(unknown)}{hint}")
+        try:
+            return cls(**data, model=GridModelConfig(**model), export=ExportConfig(**export))
+        except ValueError as exc:
+            raise InputError(f"bad training config: {exc}") from exc
 
     @classmethod
     def load(cls, path: str | Path) -> TrainConfig:
-        """Read a TOML file (flat keys, or grouped under any tables) into a config."""
+        """Read a TOML recipe into a config."""
         path = Path(path)
         try:
             raw = tomllib.loads(path.read_text())
@@ -96,10 +106,20 @@ class TrainConfig:
             raise InputError(f"no training config at {path}") from exc
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"{path} is not valid TOML: {exc}") from exc
-        flat: dict[str, Any] = {}
-        for key, value in raw.items():
-            if isinstance(value, dict):
-                flat.update(value)
-            else:
-                flat[key] = value
-        return cls.from_dict(flat)
+        try:
+            return cls.from_dict(raw)
+        except InputError as exc:
+            raise InputError(f"{path}: {exc}") from exc
+
+
+def _table(value: Any, where: str, target: type, refused: tuple[str, ...] = ()) -> dict[str, Any]:
+    """``value`` checked to be a table of ``target``'s fields, none of them in ``refused``."""
+    if not isinstance(value, dict):
+        raise InputError(f"{where} must be a table, got {value!r}")
+    known = {f.name for f in fields(target)} - set(refused)
+    unknown = sorted(set(value) - known)
+    if unknown:
+        schema = [k for k in unknown if k in refused]
+        hint = f" ({', '.join(schema)} come from the dataset's schema)" if schema else ""
+        raise InputError(f"unknown {where} keys: {', '.join(unknown)}{hint}")
+    return value

@@ -1,8 +1,13 @@
-"""``parl export CHECKPOINT DIR``: a trained grid-model checkpoint -> a parl bundle."""
+"""``parl export CHECKPOINT DIR``: a trained grid-model checkpoint -> a parl bundle.
+
+Export settings come from the recipe's ``[export]`` table (recorded in the checkpoint), unless
+the call overrides them.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -23,17 +28,40 @@ def held_out_observations(setting: str, options: dict | None = None) -> np.ndarr
     return np.stack([env.reset(seed=s)[0] for s in PARITY_SEEDS]).astype(np.float32)
 
 
+def snap_margin_for(
+    ckpt: dict[str, Any], snap: bool | None, margin: float | None, where: str
+) -> float | None:
+    """The snapping margin to export with, ``None`` for no snapping.
+
+    ``snap`` ``None`` follows ``margin`` if given, else the recipe's ``[export] snap_margin``;
+    ``True`` requires one of them; ``False`` turns snapping off (and refuses a margin).
+    """
+    if snap is False:
+        if margin is not None:
+            raise InputError(f"{where}: a snap margin was given with snapping turned off")
+        return None
+    recorded = (ckpt.get("config") or {}).get("export") or {}
+    margin = recorded.get("snap_margin") if margin is None else margin
+    if snap and margin is None:
+        raise InputError(
+            f"{where}: snapping needs a margin in (0, 1): give one (--snap-margin M), or set"
+            " snap_margin in the recipe's [export] table"
+        )
+    return margin
+
+
 def export_checkpoint(
     checkpoint: str | Path,
     directory: str | Path,
-    snap_content: bool = False,
-    snap_margin: float = 1.0,
+    snap: bool | None = None,
+    snap_margin: float | None = None,
 ) -> Path:
     """Write the bundle of ``checkpoint`` to ``directory`` (parity-checked) and return it.
 
-    ``snap_content`` exports the transition with each rolled cell's content snapped to the
-    nearest embedding of a real cell (:meth:`parl.models.grid.GridTransition.snap_content`),
-    where it is closer than ``snap_margin`` times the runner-up.
+    With a snapping margin (see :func:`snap_margin_for`) the transition is exported with each
+    rolled cell's content snapped to the nearest embedding of a real cell where that is closer
+    than the margin times the runner-up
+    (:meth:`parl.models.grid.GridTransition.snap_content`).
     """
     from parl.envs.babyai import OBS_SHAPE
     from parl.envs.babyai.observation import cell_values
@@ -42,10 +70,11 @@ def export_checkpoint(
     ckpt = load_checkpoint(checkpoint)
     model, schema = model_from_checkpoint(ckpt, str(checkpoint))
     model.eval()
-    if snap_content:
+    margin = snap_margin_for(ckpt, snap, snap_margin, str(checkpoint))
+    if margin is not None:
         try:
             cells = torch.as_tensor(cell_values())
-            model.transition.snap_content(model.encoder, cells, snap_margin)
+            model.transition.snap_content(model.encoder, cells, margin)
         except ValueError as exc:
             raise InputError(f"{checkpoint}: cannot snap content: {exc}") from exc
     collection = ckpt.get("data", {}).get("collection", {})
@@ -61,8 +90,8 @@ def export_checkpoint(
         "model_config": ckpt["model_config"],
         "config": ckpt.get("config"),
         "validation": last,
-        "snap_content": snap_content,
-        "snap_margin": snap_margin if snap_content else None,
+        "snap_content": margin is not None,
+        "snap_margin": margin,
     }
     return export_bundle(
         directory,

@@ -11,12 +11,11 @@ Loss of one batch of trajectory suffixes ``s_k .. s_{k+m}``, actions ``a_k .. a_
     feasibility = mean over steps           of focal(f(z_i, a_{k+i}), feasible_{k+i})
     dense       = mean over reached states x D drawn actions a of focal(f(z_i, a), label(s_i, a))
     reach       = mean over reached states  of BCE(flood channels of z_i, reachability(s_{k+i}))
-    category    = mean over feasible steps  of CE(T's per-cell index logits, s_{k+i+1})
     loss = latent_weight * latent + feasibility + dense_weight * dense + reach_weight * reach
-           + category_weight * category
 
-The L2 target ``phi(s')`` is detached by default (``target_grad = false``): with gradient on both
-sides the cheapest way to lower the L2 term is to shrink every latent towards one point.
+The L2 target ``phi(s')`` is detached: with gradient on both sides the cheapest way to lower the
+L2 term is to shrink every latent towards one point. The reach term supervises the flood with the
+true reachability maps, privileged information (``reach_weight = 0`` trains without it).
 """
 
 from __future__ import annotations
@@ -25,7 +24,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import fields
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +40,9 @@ from parl.models.grid import GridModel, GridModelConfig
 from parl.training.checkpoint import (
     CheckpointError,
     check_state_dict,
+    check_training_options,
     load_checkpoint,
+    read_model_config,
     save_checkpoint,
 )
 from parl.training.config import TrainConfig
@@ -71,26 +72,9 @@ def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float) -> torc
 class Rollout(nn.Module):
     """The model rolled along a batch of suffixes; returns the loss terms and the logits."""
 
-    def __init__(
-        self,
-        model: GridModel,
-        gamma: float,
-        target_grad: bool = False,
-        reach: bool = False,
-        noise: float = 0.0,
-    ) -> None:
+    def __init__(self, model: GridModel, gamma: float, reach: bool = False) -> None:
         super().__init__()
-        self.model, self.gamma, self.target_grad, self.reach = model, gamma, target_grad, reach
-        self.noise = noise  # rollout_noise: used when a batch carries "noise"
-
-    def perturb(self, z: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        """``z`` with ``noise`` (standard normal ``[B, H, W, n]``) times ``rollout_noise`` times
-        the RMS of each sample's first ``n`` channels added to them (the content channels, or
-        every channel but the flood's)."""
-        n = noise.shape[-1]
-        part = z[..., :n]
-        rms = part.detach().pow(2).flatten(1).mean(1).sqrt()[:, None, None, None]
-        return torch.cat([part + self.noise * rms * noise, z[..., n:]], -1)
+        self.model, self.gamma, self.reach = model, gamma, reach
 
     def forward(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         enc, trans, feas = self.model.encoder, self.model.transition, self.model.feasibility
@@ -104,7 +88,7 @@ class Rollout(nn.Module):
         targets[flat] = codes
         targets = targets.view(B, T1, *codes.shape[1:])
         z = targets[:, 0]
-        latent_err, step_logits, dense_logits, rolled, category_err = [], [], [], [], []
+        latent_err, step_logits, dense_logits, rolled = [], [], [], []
         for i in range(T1):
             rolled.append(z)
             projected = feas.project(z)
@@ -113,19 +97,12 @@ class Rollout(nn.Module):
             if i == T1 - 1:
                 break
             step_logits.append(feas.head(projected, b["actions"][:, i]))
-            z, logits = trans.predict(z, b["actions"][:, i])
-            if logits is not None:
-                category_err.append(category_loss(logits, b["states"][:, i + 1], trans.sizes))
-            target = targets[:, i + 1] if self.target_grad else targets[:, i + 1].detach()
-            latent_err.append((z - target).pow(2).flatten(1).mean(1))
-            if "noise" in b:
-                z = self.perturb(z, b["noise"][:, i])
+            z = trans(z, b["actions"][:, i])
+            latent_err.append((z - targets[:, i + 1].detach()).pow(2).flatten(1).mean(1))
         out: dict[str, torch.Tensor] = {}
         lat_mask = b["state_mask"][:, 1:].float()
         out["latent_sum"] = (torch.stack(latent_err, 1) * lat_mask).sum()
         out["latent_count"] = lat_mask.sum()
-        if category_err:
-            out["category_sum"] = (torch.stack(category_err, 1) * lat_mask).sum()
         step_mask = b["step_mask"].float()
         out["step_logits"] = torch.stack(step_logits, 1)
         out["feas_sum"] = (
@@ -147,21 +124,6 @@ class Rollout(nn.Module):
         return out
 
 
-def category_loss(
-    logits: torch.Tensor, observation: torch.Tensor, sizes: list[int]
-) -> torch.Tensor:
-    """Per-sample cross-entropy ``[B]`` of a transition's per-cell index logits
-    ``[B, sum(sizes), H, W]`` against the next observation ``[B, H, W, channels]``, averaged over
-    cells and channels."""
-    idx = observation.long()
-    parts = logits.split(sizes, 1)
-    losses = [
-        F.cross_entropy(part, idx[..., ch].clamp(0, n - 1), reduction="none").flatten(1).mean(1)
-        for ch, (part, n) in enumerate(zip(parts, sizes, strict=True))
-    ]
-    return torch.stack(losses, 1).mean(1)
-
-
 def to_tensors(batch: Batch) -> dict[str, torch.Tensor]:
     return {k: torch.as_tensor(np.ascontiguousarray(v)) for k, v in vars(batch).items()}
 
@@ -170,8 +132,6 @@ def combine(out: dict[str, torch.Tensor], cfg: TrainConfig) -> torch.Tensor:
     """The training loss of one batch (each term a mean over its valid entries)."""
     loss = cfg.latent_weight * out["latent_sum"] / out["latent_count"].clamp(min=1)
     loss = loss + out["feas_sum"] / out["feas_count"].clamp(min=1)
-    if "category_sum" in out:
-        loss = loss + cfg.category_weight * out["category_sum"] / out["latent_count"].clamp(min=1)
     if "dense_sum" in out:
         loss = loss + cfg.dense_weight * out["dense_sum"] / out["dense_count"].clamp(min=1)
     if "reach_sum" in out:
@@ -242,11 +202,12 @@ def evaluate(
     }
 
 
-def model_config(cfg: TrainConfig, vocab_size: int, max_tokens: int) -> GridModelConfig:
-    """The architecture: every :class:`GridModelConfig` field the training config names, plus the
-    schema's vocabulary size and words per action."""
-    shared = {f.name: getattr(cfg, f.name) for f in fields(GridModelConfig) if hasattr(cfg, f.name)}
-    return GridModelConfig(vocab_size=vocab_size, max_tokens=max_tokens, **shared)
+def model_config(cfg: TrainConfig, schema: Any) -> GridModelConfig:
+    """The recipe's architecture with the schema's vocabulary size and words per action."""
+    try:
+        return replace(cfg.model, vocab_size=len(schema.vocabulary), max_tokens=schema.max_tokens)
+    except ValueError as exc:
+        raise InputError(f"[model] does not fit the dataset's schema: {exc}") from exc
 
 
 def train(cfg: TrainConfig, resume: bool = False, stop_after: int | None = None) -> Path:
@@ -307,16 +268,11 @@ def train_model(
     choices = allowed_actions(data.schema, list(withhold))
 
     # --- model, optimiser, schedule
-    mcfg = model_config(cfg, len(data.schema.vocabulary), data.schema.max_tokens)
+    mcfg = model_config(cfg, data.schema)
     model = GridModel(mcfg)
-    if cfg.reach_weight and not cfg.flood_steps:
-        raise InputError("reach_weight needs the flood channels (flood_steps > 0)")
-    if cfg.rollout_noise < 0:
-        raise InputError(f"rollout_noise must be >= 0, got {cfg.rollout_noise}")
-    rollout = Rollout(
-        model, cfg.focal_gamma, cfg.target_grad, cfg.reach_weight > 0, cfg.rollout_noise
-    )
-    noised = mcfg.content_channels or mcfg.channels - (2 if mcfg.flood_steps else 0)
+    if cfg.reach_weight and not mcfg.flood_steps:
+        raise InputError("reach_weight needs the flood channels ([model] flood_steps > 0)")
+    rollout = Rollout(model, cfg.focal_gamma, cfg.reach_weight > 0)
     net: nn.Module = nn.parallel.DistributedDataParallel(rollout) if world > 1 else rollout
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     B = cfg.batch_size
@@ -334,6 +290,7 @@ def train_model(
     start_epoch, history, best, elapsed = 0, [], -1.0, 0.0
     if resume and last.exists():
         ckpt = _load_weights(model, last, data.schema, cfg.dataset)
+        check_training_options(ckpt, str(last))
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["scheduler"])
         start_epoch, history = int(ckpt["epoch"]), list(ckpt["history"])
@@ -364,11 +321,7 @@ def train_model(
         for step in bar:
             rows = mine[step * B : (step + 1) * B]
             batch = make_batch(data, rows, rng, cfg.max_suffix, cfg.dense_actions, choices=choices)
-            b = to_tensors(batch)
-            if cfg.rollout_noise:  # drawn from the batch's generator: resumes identically
-                shape = (*batch.step_mask.shape, *mcfg.grid, noised)
-                b["noise"] = torch.as_tensor(rng.standard_normal(shape, dtype=np.float32))
-            out = net(b)
+            out = net(to_tensors(batch))
             loss = combine(out, cfg)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -411,20 +364,12 @@ def train_model(
     return model, last
 
 
-def _architecture(recorded: dict[str, Any]) -> dict[str, Any] | None:
-    """A checkpoint's model config with defaults for fields added since it was written."""
-    try:
-        return GridModelConfig(**recorded).to_json()
-    except (TypeError, ValueError):
-        return None
-
-
 def _load_weights(model: GridModel, path: str | Path, schema: Any, dataset: str) -> dict[str, Any]:
     """Load ``path``'s weights into ``model`` after checking architecture, vocabulary and keys;
     returns the checkpoint (resume also restores its optimiser and schedule)."""
     ckpt = load_checkpoint(path)
     expected = model.cfg.to_json()
-    if _architecture(ckpt["model_config"]) != expected:
+    if read_model_config(ckpt["model_config"], str(path)).to_json() != expected:
         raise CheckpointError(
             f"{path} is from another architecture: expected {expected},"
             f" found {ckpt['model_config']}"
@@ -464,11 +409,11 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(main.__doc__)
     cfg = TrainConfig.load(paths[0])
     if options.get("dataset"):
-        cfg.dataset = options["dataset"]
+        cfg = replace(cfg, dataset=options["dataset"])
     if options.get("out-dir"):
-        cfg.out_dir = options["out-dir"]
+        cfg = replace(cfg, out_dir=options["out-dir"])
     if options.get("epochs"):
-        cfg.epochs = int(options["epochs"])
+        cfg = replace(cfg, epochs=int(options["epochs"]))
     model, last = train_model(cfg, resume="resume" in options)
     if "dump-params" in options:
         torch.save(model.state_dict(), last.parent / f"params-rank{os.environ.get('RANK', '0')}.pt")
