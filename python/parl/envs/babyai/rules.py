@@ -71,7 +71,9 @@ def reach(walk: Callable[[Cell], bool], start: Cell, blocked: Collection[Cell] =
     seen = {start}
     todo = deque([start])
     while todo:
-        for n in neighbours(todo.popleft()):
+        x, y = todo.popleft()
+        for dx, dy in DIRS:  # neighbours(), inlined: the controller floods often
+            n = (x + dx, y + dy)
             if n not in seen and n not in blocked and walk(n):
                 seen.add(n)
                 todo.append(n)
