@@ -117,7 +117,7 @@ def test_training_on_extra_data_fine_tuned_from_a_checkpoint(onpolicy_dataset, t
     assert not torch.equal(
         fresh["model"]["encoder.out.weight"], base["model"]["encoder.out.weight"]
     )
-    other = replace(both, channels=16, out_dir=str(tmp_path / "other"))
+    other = replace(both, model=replace(both.model, channels=16), out_dir=str(tmp_path / "other"))
     with pytest.raises(CheckpointError, match="another architecture"):
         train(other)
     assert torch.isfinite(torch.as_tensor(tuned["history"][-1]["val_loss"]))
