@@ -1,4 +1,5 @@
-"""The closed loop and the harness: oracle sanity, masking, failure kinds, the Rust planner."""
+"""The runner and the harness: oracle sanity, masking, failure kinds, the open loop, the shares,
+Wilson intervals, settings from the bundle, the Rust planner."""
 
 from __future__ import annotations
 
@@ -10,8 +11,16 @@ import pytest
 from parl.actions import AbstractAction
 from parl.envs.babyai import goal_action, make, shortest_plan, split_options
 from parl.errors import BundleError, InputError
-from parl.eval.harness import evaluate_bundle, evaluate_setting
-from parl.eval.tasks import EVAL_SETTINGS, check_disjoint, task_seeds
+from parl.eval.harness import evaluate_bundle, evaluate_setting, repeats_an_action, summarise
+from parl.eval.intervals import wilson
+from parl.eval.tasks import (
+    DEFAULT_TASKS,
+    EVAL_SETTINGS,
+    TEST_SEED,
+    VALIDATION_SEED,
+    check_disjoint,
+    task_seeds,
+)
 from parl.planning.closed_loop import Episode, Step, failure_kind, run_episode
 from parl.planning.sources import OracleSource, Proposal
 
@@ -44,6 +53,19 @@ class Scripted:
         return OracleSource().propose(env, observation, goal, [])
 
 
+class PlanOnce:
+    """Proposes ``plan`` (then nothing) and counts its calls."""
+
+    def __init__(self, plan: list[AbstractAction], accepted: bool = True) -> None:
+        self.schema = OracleSource().schema
+        self.plan, self.accepted, self.calls = tuple(plan), accepted, 0
+
+    def propose(self, env, observation, goal, exclude) -> Proposal:
+        self.calls += 1
+        plan = self.plan if self.calls == 1 else ()
+        return Proposal(plan, (0.9,) * len(plan), 0.9 if plan else 0.0, self.accepted, 0.002)
+
+
 def absent_object(env) -> AbstractAction:
     """A pick-up of a key colour that is not in the scene."""
     present = {(o.color, o.type) for o in env.unwrapped.grid.grid if o is not None}
@@ -54,8 +76,9 @@ def absent_object(env) -> AbstractAction:
 
 
 def test_task_seeds_are_disjoint_from_training_collections() -> None:
-    seeds = task_seeds(100)
-    assert seeds == list(range(SEED, SEED + 100))
+    seeds = task_seeds()
+    assert DEFAULT_TASKS == 500 and seeds == list(range(SEED, SEED + 500))
+    assert TEST_SEED + DEFAULT_TASKS <= VALIDATION_SEED  # test and validation tasks never meet
     check_disjoint({"data": {"train": {"seed": 0, "num_trajectories": 100_000}}}, seeds)
     with pytest.raises(InputError, match="overlap"):
         check_disjoint({"data": {"config": {"seed": SEED + 50, "num_trajectories": 10}}}, seeds)
@@ -196,3 +219,128 @@ def test_a_bundle_of_another_domain_is_refused(babyai_bundle, tmp_path, object_b
         evaluate_bundle(object_bundle, ["key-door"], num_tasks=1, progress=False)
     with pytest.raises(InputError, match="unknown evaluation setting"):
         evaluate_bundle(babyai_bundle, ["key-dor"], num_tasks=1, progress=False)
+
+
+def test_open_loop_runs_the_first_plan_to_its_end() -> None:
+    env = make("key-door", **split_options("longer-steps", "test"))
+    env.reset(seed=SEED)
+    plan = shortest_plan(env)
+    source = PlanOnce(plan[:2])
+    episode = run_episode(env, SEED, source, replan=False)
+    assert source.calls == 1 and episode.replans == 0
+    assert [s.action for s in episode.trace] == [str(a) for a in plan[:2]]
+    assert [s.planned for s in episode.trace] == [True, False]
+    assert episode.trace[1].plan == [str(plan[1])]  # the rest of the first plan
+    assert episode.trace[1].seconds == 0.0 and episode.trace[0].seconds == 0.002
+    assert all(s.feasible and s.progress for s in episode.trace)
+    assert (episode.end, episode.failure, episode.success) == ("plan ended", "wrong plan", False)
+
+    whole = run_episode(env, SEED, PlanOnce(plan), replan=False)
+    assert whole.success and whole.end == "success" and len(whole.trace) == len(plan)
+
+
+def test_open_loop_stops_at_the_first_failed_action() -> None:
+    env = make("key-door", **split_options("longer-steps", "test"))
+    env.reset(seed=SEED)
+    plan = shortest_plan(env)
+    bad = absent_object(env)
+    episode = run_episode(env, SEED, PlanOnce([plan[0], bad, *plan[1:]]), replan=False)
+    assert [s.action for s in episode.trace] == [str(plan[0]), str(bad)]
+    assert episode.trace[0].feasible and not episode.trace[1].feasible
+    assert (episode.end, episode.failure) == ("action failed", "infeasible plan")
+    # the same plan in closed loop: the failed action is masked and the oracle finishes
+    closed = run_episode(env, SEED, Scripted([plan[0], bad]))
+    assert closed.success and closed.replans == len(closed.trace) - 1
+
+
+def test_open_loop_on_a_bundle_ends_at_the_plans_end_or_first_failure(babyai_bundle) -> None:
+    result = evaluate_bundle(
+        babyai_bundle, ["key-door"], num_tasks=4, replan=False, search={"beam_width": 4},
+        progress=False,
+    )[0]  # fmt: skip
+    assert result.to_json()["mode"] == "open loop"
+    for e in result.episodes:
+        first = e.trace[0]
+        assert [s.planned for s in e.trace] == [True] + [False] * (len(e.trace) - 1)
+        assert [s.action for s in e.trace] == first.plan[: len(e.trace)]
+        failed = [i for i, s in enumerate(e.trace) if not s.feasible and not s.cut_off]
+        if e.end == "action failed":
+            assert failed == [len(e.trace) - 1]
+        else:
+            assert not failed
+            assert e.end in ("success", "step limit") or len(e.trace) == len(first.plan)
+    s = result.summary()
+    assert s["planning_steps"] == s["tasks"] == 4 and s["mean_replans"] == 0.0
+
+
+def test_a_plan_below_the_threshold_is_executed() -> None:
+    env = make("key-door", **split_options("longer-steps", "test"))
+    env.reset(seed=SEED)
+    plan = shortest_plan(env)
+    episode = run_episode(env, SEED, PlanOnce(plan, accepted=False), replan=False)
+    assert episode.success and not episode.trace[0].accepted
+
+
+def test_repeated_actions_anywhere_in_a_plan() -> None:
+    assert repeats_an_action(["(pick-up red key)", "(pick-up red key)"])
+    assert repeats_an_action(["(open red door)", "(pick-up red key)", "(open red door)"])
+    assert not repeats_an_action(["(pick-up red key)", "(open red door)", "(pick-up blue key)"])
+    assert not repeats_an_action([])
+
+
+def test_the_shares_count_first_plans_executed_actions_and_searches() -> None:
+    def step(plan, accepted=True, feasible=True, planned=True, cut_off=False) -> Step:
+        action = plan[0] if plan else ""
+        return Step(plan, [0.9] * len(plan), accepted, 0.001, action=action, feasible=feasible,
+                    planned=planned, cut_off=cut_off)  # fmt: skip
+
+    episodes = [
+        Episode(0, "m", "g", 2, success=True, trace=[step(["a", "b", "a"]), step(["b"])]),
+        Episode(1, "m", "g", 2, trace=[step(["c"], accepted=False, feasible=False), step([])]),
+        Episode(2, "m", "g", 2, trace=[step(["d", "e"]), step(["e"], False, planned=False),
+                                       step(["f"], cut_off=True, feasible=False, planned=False)]),
+        Episode(3, "m", "g", 2, trace=[step([])]),
+    ]  # fmt: skip
+    s = summarise(episodes, 0.9)
+    assert (s["first_plans"], s["repeated_action_plans"], s["repeated_action_share"]) == (
+        3,
+        1,
+        0.333,
+    )
+    # executed: a, b, c (infeasible), d, e; f was cut off by the step limit
+    assert (s["executed_actions"], s["infeasible_executions"], s["infeasible_share"]) == (5, 1, 0.2)
+    # searches that found a plan: 0:2, 1:1, 2:1 (the open-loop rest is no search)
+    assert (s["found_plans"], s["unaccepted_plans"], s["unaccepted_share"]) == (4, 1, 0.25)
+    assert s["planning_steps"] == 6 and s["success_rate"] == 0.25
+    assert s["success_ci"] == [round(b, 3) for b in wilson(1, 4)]
+
+
+def test_wilson_interval_known_values() -> None:
+    assert wilson(81, 263) == pytest.approx((0.2553, 0.3662), abs=5e-5)  # Newcombe (1998)
+    assert wilson(0, 10) == pytest.approx((0.0, 0.2775), abs=5e-5)
+    assert wilson(5, 10) == pytest.approx((0.2366, 0.7634), abs=5e-5)
+    assert wilson(10, 10) == pytest.approx((0.7225, 1.0), abs=5e-5)
+    assert wilson(475, 500, z=2.576)[0] < wilson(475, 500)[0]  # 99% is wider than 95%
+    with pytest.raises(ValueError):
+        wilson(3, 2)
+
+
+def test_search_settings_come_from_the_bundle_unless_given(babyai_bundle, tmp_path) -> None:
+    import shutil
+
+    import parl
+
+    stored = tmp_path / "stored"
+    shutil.copytree(babyai_bundle, stored)
+    manifest = json.loads((stored / "manifest.json").read_text())
+    manifest["search"] = {"beam_width": 3, "accept_threshold": 0.7, "dedupe": True}
+    (stored / "manifest.json").write_text(json.dumps(manifest))
+    expected = parl.load(stored).settings.as_dict()
+    assert expected["beam_width"] == 3  # the planner reads the manifest's search settings
+
+    kwargs = dict(num_tasks=1, progress=False)
+    as_stored = evaluate_bundle(stored, ["key-door"], **kwargs)[0].search
+    assert as_stored == {**expected, "threads": 1}
+    given = {"beam_width": 5, "horizon": None, "dedupe": False}
+    mixed = evaluate_bundle(stored, ["key-door"], search=given, threads=2, **kwargs)[0].search
+    assert mixed == {**expected, "beam_width": 5, "dedupe": False, "threads": 2}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -40,7 +41,7 @@ def test_results_files(tmp_path: Path) -> None:
     assert paths["chart"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = paths["markdown"].read_text()
     assert md.index("Key-Door (longer steps)") < md.index("Two-Corridors (longer steps)")
-    assert "| **1.00** | 0.87 |" in md and "| **1.00** | 0.94 |" in md
+    assert "| **1.000** | 0.438–1.000 | 0.870 |" in md and "| 0.438–1.000 | 0.940 |" in md
     summary = json.loads(paths["summary"].read_text())
     assert summary["settings"]["key-door"]["success_rate"] == 1.0
     loaded = load_results(tmp_path)
@@ -65,7 +66,9 @@ def test_eval_run_cli_oracle_and_bundle(tmp_path: Path, babyai_bundle: Path) -> 
         ],
     )
     assert res.exit_code == 0, res.output
-    assert "key-door: success 1.00 (2/2, paper 0.87)" in res.output
+    assert (
+        "key-door (closed loop): success 1.000 (95% CI 0.342–1.000, 2/2, paper 0.870)" in res.output
+    )
     res = runner.invoke(
         app,
         [
@@ -98,10 +101,72 @@ def test_eval_run_cli_oracle_and_bundle(tmp_path: Path, babyai_bundle: Path) -> 
     assert "beam 4, horizon 3, threshold 0.5, transition batch 3" in table
 
 
-def test_eval_run_refuses_another_domain(tmp_path: Path, object_bundle: Path) -> None:
-    res = runner.invoke(app, ["eval", "run", str(object_bundle), "--tasks", "1"])
-    assert res.exit_code != 0
-    assert "domain 'babyai'" in str(res.exception)
+def refusal(args: list[str]) -> str:
+    """The one line a refused ``parl`` command prints, after checking its exit status."""
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.output
+    return lines[0]
+
+
+def test_eval_refusals_are_one_line(
+    tmp_path: Path, object_bundle: Path, babyai_bundle: Path
+) -> None:
+    assert "domain 'babyai'" in refusal(["eval", "run", str(object_bundle), "--tasks", "1"])
+    overlapping = tmp_path / "overlap"
+    shutil.copytree(babyai_bundle, overlapping)
+    manifest = json.loads((overlapping / "manifest.json").read_text())
+    manifest["data"] = {"train": {"seed": 1_000_002, "num_trajectories": 10}}
+    (overlapping / "manifest.json").write_text(json.dumps(manifest))
+    out = tmp_path / "out"
+    line = refusal(
+        ["eval", "run", str(overlapping), "-s", "key-door", "--tasks", "3", "--out", str(out)]
+    )
+    assert "test seeds [1000000, 1000003) overlap the training seeds [1000002, 1000012)" in line
+    assert not out.exists()
+    for command in ("sweep", "diagnose"):
+        line = refusal(["eval", command, str(overlapping), "-s", "key-door", "--seed", "1000000"])
+        assert "overlap" in line
+    assert "unknown evaluation setting 'key-dor'" in refusal(
+        ["eval", "run", str(babyai_bundle), "-s", "key-dor", "--tasks", "1"]
+    )
+    assert "no bundle directory" in refusal(["eval", "run", str(tmp_path / "none"), "--tasks", "1"])
+    assert "unknown evaluation setting" in refusal(
+        ["eval", "sweep", str(babyai_bundle), "-s", "nowhere", "--tasks", "1"]
+    )
+
+
+def test_results_go_under_runs_unless_out_says(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(
+        app, ["eval", "run", "--oracle", "-s", "key-door", "--tasks", "1", "--no-progress"]
+    )
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "runs" / "eval" / "success-key-door.json").is_file()
+    assert not (tmp_path / "results").exists()
+    res = runner.invoke(app, ["eval", "report"])
+    assert res.exit_code == 0 and "runs/eval/results.md" in res.output
+    assert not (tmp_path / "results").exists()
+
+
+def test_open_loop_has_its_own_file_and_table(tmp_path: Path) -> None:
+    base = ["eval", "run", "--oracle", "-s", "all-objects", "--tasks", "2", "--out", str(tmp_path)]
+    for extra in ([], ["--open-loop"]):
+        res = runner.invoke(app, [*base, *extra, "--no-progress"])
+        assert res.exit_code == 0, res.output
+    assert "all-objects (open loop): success 1.000" in res.output
+    closed = json.loads((tmp_path / "success-all-objects.json").read_text())
+    opened = json.loads((tmp_path / "open-loop-all-objects.json").read_text())
+    assert (closed["mode"], opened["mode"]) == ("closed loop", "open loop")
+    assert opened["summary"]["planning_steps"] == 2 < closed["summary"]["planning_steps"]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["open_loop"]["all-objects"]["paper"] == 0.65
+    md = (tmp_path / "results.md").read_text()
+    head, tail = md.split("## Without replanning")
+    assert "| All-Objects (longer steps) | 2 | **1.000** | 0.342–1.000 | 0.890 |" in head
+    assert "| All-Objects (longer steps) | 2 | **1.000** | 0.342–1.000 | 0.650 |" in tail
+    assert "Repeated-action first plans | Infeasible executed | Unaccepted plans" in tail
 
 
 def test_eval_f1_cli(tmp_path: Path, babyai_bundle: Path, held_out: Path) -> None:
@@ -154,8 +219,5 @@ def test_sweep_runs_on_validation_seeds(tmp_path: Path, babyai_bundle: Path) -> 
     assert res.exit_code == 0, res.output
     rows = json.loads(out.read_text())
     assert [r["beam_width"] for r in rows] == [2, 4] and all(r["tasks"] == 2 for r in rows)
-    assert "| key-door | 4 | 8 | 0.5 | 2 |" in res.output
-    from parl.eval.sweep import VALIDATION_SEED
-    from parl.eval.tasks import TEST_SEED
-
-    assert VALIDATION_SEED >= TEST_SEED + 1000
+    assert "| key-door | 4 | 8 | 0.5 | no | 2 |" in res.output
+    assert all(r["success_ci"][0] <= r["success_rate"] <= r["success_ci"][1] for r in rows)

@@ -1,40 +1,76 @@
 """``parl eval``: closed-loop success (``run``), feasibility F1 (``f1``), tables (``report``),
-search settings (``sweep``) and the causes of wrong choices (``diagnose``)."""
+search settings (``sweep``) and the causes of wrong choices (``diagnose``).
+
+Search options left out mean the bundle's stored settings; a results directory defaults to one
+under ``runs/``, so the committed tables under ``results/`` change only when ``--out`` names them.
+Refusals (:class:`parl.errors.ParlError`) are printed as one line by the ``parl`` command.
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 from parl.eval.tasks import DEFAULT_TASKS, EVAL_SETTINGS, TEST_SEED
-from parl.planner import SearchSettings
 
 eval_app = typer.Typer(
     help="Evaluate BabyAI bundles: success rates in closed loop and feasibility F1.",
     no_args_is_help=True,
 )
 
-RESULTS = Path("results/babyai")
+RESULTS = Path("runs/eval")
+"""The default results directory (the committed tables are written only when ``--out`` says)."""
 
+BeamOption = Annotated[int | None, typer.Option(help="beam width [default: the bundle's]")]
+HorizonOption = Annotated[
+    int | None, typer.Option(help="most abstract actions per plan [default: the bundle's]")
+]
+ThresholdOption = Annotated[
+    float | None, typer.Option(help="accept threshold [default: the bundle's]")
+]
+ThreadsOption = Annotated[
+    int | None, typer.Option(help="inference threads [default: the bundle's, else 1]")
+]
 DedupeOption = Annotated[
-    bool, typer.Option(help="merge beam nodes with the same feasibility signature")
+    bool | None,
+    typer.Option(
+        "--dedupe/--no-dedupe",
+        help="merge beam nodes with the same feasibility signature [default: the bundle's]",
+    ),
 ]
 TransitionBatchOption = Annotated[
-    int,
-    typer.Option(help="most states per transition call (a snapped transition prefers about 2)"),
+    int | None,
+    typer.Option(
+        help="most states per transition call (a snapped transition prefers about 2)"
+        " [default: the bundle's]"
+    ),
+]
+OpenLoopOption = Annotated[
+    bool,
+    typer.Option(
+        "--open-loop",
+        help="execute the first plan without replanning (the paper's ablation);"
+        " writes open-loop-SETTING.json",
+    ),
 ]
 
 
-def _print_summary(name: str, s: dict) -> None:
+def _print_summary(name: str, s: dict[str, Any], mode: str) -> None:
+    from parl.eval.intervals import interval_text, rate_text
+
     t, ref = s["planning_time"], s["reference_time"]
     kinds = ", ".join(f"{k}: {v}" for k, v in s["failure_kinds"].items() if v) or "none"
     line = (
-        f"{name}: success {s['success_rate']:.2f} ({s['successes']}/{s['tasks']}, paper"
-        f" {s['paper']:.2f}); failures {kinds}; planning median {t['median_ms']:.1f} ms,"
-        f" p95 {t['p95_ms']:.1f} ms over {t['count']} steps"
+        f"{name} ({mode}): success {rate_text(s['success_rate'])} (95% CI"
+        f" {interval_text(s['success_ci'])}, {s['successes']}/{s['tasks']}, paper"
+        f" {rate_text(s['paper'])}); failures {kinds}; repeated-action first plans"
+        f" {rate_text(s['repeated_action_share'])}, infeasible executed"
+        f" {rate_text(s['infeasible_share'])}, unaccepted plans {rate_text(s['unaccepted_share'])};"
+        f" planning median {t['median_ms']:.1f} ms, p95 {t['p95_ms']:.1f} ms over {t['count']}"
+        " steps"
     )
     if ref["count"]:
         line += (
@@ -55,13 +91,16 @@ def run_command(
     ] = None,
     tasks: Annotated[int, typer.Option(help="test tasks per setting")] = DEFAULT_TASKS,
     seed: Annotated[int, typer.Option(help="task i uses seed + i")] = TEST_SEED,
-    beam: Annotated[int, typer.Option(help="beam width")] = 16,
-    horizon: Annotated[int, typer.Option(help="most abstract actions per plan")] = 8,
-    threshold: Annotated[float, typer.Option(help="accept threshold")] = 0.5,
-    max_batch: Annotated[int, typer.Option(help="most pairs per feasibility call")] = 256,
-    transition_batch: TransitionBatchOption = SearchSettings.transition_batch,
-    threads: Annotated[int, typer.Option(help="inference threads")] = 1,
-    dedupe: DedupeOption = False,
+    open_loop: OpenLoopOption = False,
+    beam: BeamOption = None,
+    horizon: HorizonOption = None,
+    threshold: ThresholdOption = None,
+    max_batch: Annotated[
+        int | None, typer.Option(help="most pairs per feasibility call [default: the bundle's]")
+    ] = None,
+    transition_batch: TransitionBatchOption = None,
+    threads: ThreadsOption = None,
+    dedupe: DedupeOption = None,
     reference: Annotated[
         bool, typer.Option(help="also run the numpy reference planner and compare plans")
     ] = False,
@@ -74,9 +113,10 @@ def run_command(
     out: Annotated[Path, typer.Option(help="results directory")] = RESULTS,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
-    """Closed-loop success of a bundle on test tasks; writes JSON, Markdown and a chart."""
+    """Success of a bundle on test tasks, with or without replanning; writes JSON, Markdown and
+    a chart."""
     from parl.errors import InputError
-    from parl.eval.harness import evaluate_bundle, evaluate_setting
+    from parl.eval.harness import MODES, evaluate_bundle, evaluate_setting
     from parl.eval.report import write_setting, write_summary
     from parl.planning.sources import OracleSource
 
@@ -89,6 +129,7 @@ def run_command(
                 num_tasks=tasks,
                 seed=seed,
                 source_name="oracle",
+                replan=not open_loop,
                 progress=progress,
             )
             for name in names
@@ -96,28 +137,29 @@ def run_command(
     elif bundle is None:
         raise InputError("give a bundle directory, or --oracle")
     else:
-        search = SearchSettings(
-            beam_width=beam,
-            horizon=horizon,
-            max_batch=max_batch,
-            transition_batch=transition_batch,
-            accept_threshold=threshold,
-            dedupe=dedupe,
-        )
+        search = {
+            "beam_width": beam,
+            "horizon": horizon,
+            "max_batch": max_batch,
+            "transition_batch": transition_batch,
+            "accept_threshold": threshold,
+            "dedupe": dedupe,
+        }
         results = evaluate_bundle(
             bundle,
             names,
             num_tasks=tasks,
             seed=seed,
             search=search,
+            threads=threads,
             reference=reference,
             reference_tasks=reference_tasks,
-            threads=threads,
+            replan=not open_loop,
             progress=progress,
         )
     for r in results:
         path = write_setting(r, out)
-        _print_summary(r.setting.name, r.summary())
+        _print_summary(r.setting.name, r.summary(), MODES[r.replan])
         typer.echo(f"  wrote {path}")
     paths = write_summary(out)
     typer.echo("  " + ", ".join(str(p) for p in paths.values()))
@@ -183,27 +225,44 @@ def report_command(
         typer.echo(str(p))
 
 
-def _numbers(text: str, kind: type) -> list:
-    return [kind(x) for x in text.split(",") if x.strip()]
+def _numbers(text: str | None, kind: type) -> list | None:
+    """``"8,16"`` -> ``[8, 16]``; ``None`` stays ``None`` (the bundle's value)."""
+    if text is None:
+        return None
+    try:
+        return [kind(x) for x in text.split(",") if x.strip()]
+    except ValueError as exc:
+        from parl.errors import InputError
+
+        raise InputError(f"not a comma-separated list of {kind.__name__}s: {text!r}") from exc
 
 
 @eval_app.command("sweep")
 def sweep_command(
     bundle: Annotated[Path, typer.Argument(help="a BabyAI bundle directory")],
     setting: Annotated[str, typer.Option("--setting", "-s", help="the setting to sweep")],
-    beams: Annotated[str, typer.Option(help="beam widths, comma-separated")] = "8,16",
-    horizons: Annotated[str, typer.Option(help="horizons, comma-separated")] = "8",
-    thresholds: Annotated[str, typer.Option(help="accept thresholds, comma-separated")] = "0.5",
+    beams: Annotated[
+        str | None, typer.Option(help="beam widths, comma-separated [default: the bundle's]")
+    ] = None,
+    horizons: Annotated[
+        str | None, typer.Option(help="horizons, comma-separated [default: the bundle's]")
+    ] = None,
+    thresholds: Annotated[
+        str | None,
+        typer.Option(help="accept thresholds, comma-separated [default: the bundle's]"),
+    ] = None,
     tasks: Annotated[int, typer.Option(help="validation tasks per point")] = 50,
     seed: Annotated[int | None, typer.Option(help="first validation seed")] = None,
-    threads: Annotated[int, typer.Option(help="inference threads")] = 1,
-    dedupe: DedupeOption = False,
-    transition_batch: TransitionBatchOption = SearchSettings.transition_batch,
+    open_loop: OpenLoopOption = False,
+    threads: ThreadsOption = None,
+    dedupe: DedupeOption = None,
+    transition_batch: TransitionBatchOption = None,
     out: Annotated[Path | None, typer.Option(help="JSON file to append the rows to")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
     """Success and planning time over a grid of search settings, on validation tasks."""
-    from parl.eval.sweep import VALIDATION_SEED, sweep, sweep_markdown
+    from parl.eval.sweep import sweep, sweep_markdown
+    from parl.eval.tasks import VALIDATION_SEED
 
     rows = sweep(
         bundle,
@@ -216,6 +275,7 @@ def sweep_command(
         threads=threads,
         dedupe=dedupe,
         transition_batch=transition_batch,
+        replan=not open_loop,
         progress=progress,
     )
     for r in rows:
@@ -233,10 +293,11 @@ def diagnose_command(
     setting: Annotated[str, typer.Option("--setting", "-s", help="the setting to diagnose")],
     tasks: Annotated[int, typer.Option(help="validation tasks")] = 40,
     seed: Annotated[int | None, typer.Option(help="first validation seed")] = None,
-    beam: Annotated[int, typer.Option(help="beam width")] = 16,
-    horizon: Annotated[int, typer.Option(help="most abstract actions per plan")] = 8,
-    threshold: Annotated[float, typer.Option(help="accept threshold")] = 0.5,
-    dedupe: DedupeOption = False,
+    beam: BeamOption = None,
+    horizon: HorizonOption = None,
+    threshold: ThresholdOption = None,
+    dedupe: DedupeOption = None,
+    threads: ThreadsOption = None,
     out: Annotated[Path | None, typer.Option(help="JSON file for every step's view")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
@@ -252,6 +313,7 @@ def diagnose_command(
         horizon=horizon,
         accept_threshold=threshold,
         dedupe=dedupe,
+        threads=threads,
         progress=progress,
     )
     typer.echo(diagnosis_markdown(result))

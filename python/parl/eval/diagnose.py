@@ -85,34 +85,41 @@ def diagnose(
     *,
     num_tasks: int = 40,
     seed: int | None = None,
-    beam_width: int = 16,
-    horizon: int = 8,
-    accept_threshold: float = 0.5,
-    dedupe: bool = False,
+    beam_width: int | None = None,
+    horizon: int | None = None,
+    accept_threshold: float | None = None,
+    dedupe: bool | None = None,
+    threads: int | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Run the closed loop on validation tasks and classify every wrong choice."""
+    """Run the closed loop on validation tasks and classify every wrong choice.
+
+    A search setting or ``threads`` left ``None`` is the bundle's stored one.
+    """
     from tqdm import tqdm
 
     from parl.bundle import load_bundle
     from parl.envs.babyai import goal_action, shortest_plan
-    from parl.eval.harness import check_bundle
-    from parl.eval.sweep import VALIDATION_SEED
-    from parl.eval.tasks import check_disjoint, eval_setting, task_seeds
-    from parl.planner import Planner, SearchSettings
+    from parl.eval.harness import open_planner, search_record, search_settings
+    from parl.eval.intervals import wilson
+    from parl.eval.tasks import VALIDATION_SEED, check_disjoint, eval_setting, task_seeds
     from parl.planning.closed_loop import run_episode
     from parl.planning.onnx_model import OnnxModel
     from parl.planning.sources import BundleSource
 
-    bundle = load_bundle(bundle_dir)
-    check_bundle(bundle)
+    eval_setting(setting)
     seeds = task_seeds(num_tasks, VALIDATION_SEED if seed is None else seed)
-    check_disjoint(bundle.manifest, seeds)
-    settings = SearchSettings(
-        beam_width=beam_width, horizon=horizon, accept_threshold=accept_threshold, dedupe=dedupe
+    check_disjoint(load_bundle(bundle_dir).manifest, seeds)
+    planner = open_planner(bundle_dir, threads)
+    settings = search_settings(
+        planner,
+        beam_width=beam_width,
+        horizon=horizon,
+        accept_threshold=accept_threshold,
+        dedupe=dedupe,
     )
-    source = BundleSource(Planner(bundle_dir, settings=settings), settings)
-    model = OnnxModel(source.planner.bundle, threads=1)
+    source = BundleSource(planner, settings)
+    model = OnnxModel(planner.bundle, threads=1)
     schema = source.schema
     env = eval_setting(setting).make_env()
     views: list[StepView] = []
@@ -137,7 +144,7 @@ def diagnose(
                     len(step.plan),
                     min(scores) if scores else 0.0,
                     len(true),
-                    accept_threshold,
+                    settings.accept_threshold,
                 )
             views.append(
                 StepView(
@@ -159,9 +166,10 @@ def diagnose(
     return {
         "bundle": str(bundle_dir),
         "setting": setting,
-        "search": settings.as_dict(),
+        "search": search_record(planner, settings),
         "tasks": len(seeds),
-        "success_rate": successes / len(seeds),
+        "success_rate": round(successes / len(seeds), 3),
+        "success_ci": [round(b, 3) for b in wilson(successes, len(seeds))],
         "steps": len(views),
         "wrong_choices": sum(causes.values()),
         "causes": {c: causes.get(c, 0) for c in CAUSES},
@@ -172,9 +180,12 @@ def diagnose(
 
 def diagnosis_markdown(result: dict[str, Any]) -> str:
     """A short table of the causes."""
+    from parl.eval.intervals import interval_text, rate_text
+
     n = max(result["wrong_choices"], 1)
     lines = [
-        f"{result['setting']}: success {result['success_rate']:.2f} over {result['tasks']} tasks,"
+        f"{result['setting']}: success {rate_text(result['success_rate'])}"
+        f" (95% CI {interval_text(result['success_ci'])}) over {result['tasks']} tasks,"
         f" {result['wrong_choices']} wrong choices in {result['steps']} replanning steps"
         f" (beam {result['search']['beam_width']}, threshold"
         f" {result['search']['accept_threshold']}, dedupe {result['search']['dedupe']})",
@@ -183,5 +194,5 @@ def diagnosis_markdown(result: dict[str, Any]) -> str:
         "|---|---|---|",
     ]
     for cause, count in result["causes"].items():
-        lines.append(f"| {cause} | {count} | {count / n:.0%} |")
+        lines.append(f"| {cause} | {count} | {rate_text(count / n)} |")
     return "\n".join(lines)

@@ -1,10 +1,17 @@
-"""Success rates over test tasks: one setting with any plan source, or a bundle over settings."""
+"""Success rates over test tasks: one setting with any plan source, or a bundle over settings.
+
+Every run, with replanning or without (open loop), reports the success rate with its 95% Wilson
+interval and three shares that say whether plans hold on their own: first plans that repeat an
+abstract action, executed actions that were infeasible, and plans scoring below the accept
+threshold. A bundle plans with the search settings and threads it stores unless told otherwise.
+"""
 
 from __future__ import annotations
 
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +20,7 @@ from tqdm import tqdm
 
 from parl.bundle import Bundle, load_bundle
 from parl.errors import BundleError
+from parl.eval.intervals import wilson
 from parl.eval.tasks import (
     DEFAULT_TASKS,
     TEST_SEED,
@@ -21,9 +29,12 @@ from parl.eval.tasks import (
     eval_setting,
     task_seeds,
 )
-from parl.planner import SearchSettings
+from parl.planner import Planner, SearchSettings
 from parl.planning.closed_loop import FAILURE_KINDS, MAX_ABSTRACT_ACTIONS, Episode, run_episode
 from parl.planning.sources import BundleSource, PlanSource
+
+MODES = {True: "closed loop", False: "open loop"}
+"""The ``mode`` recorded in a results file, by ``replan``."""
 
 
 def _ms(values: list[float]) -> dict[str, float | None]:
@@ -38,6 +49,63 @@ def _ms(values: list[float]) -> dict[str, float | None]:
     }
 
 
+def repeats_an_action(plan: Sequence[str]) -> bool:
+    """Whether ``plan`` contains the same abstract action twice (anywhere, not only in a row)."""
+    return len(set(plan)) < len(plan)
+
+
+def _share(count: int, total: int) -> float | None:
+    return round(count / total, 3) if total else None
+
+
+def summarise(episodes: list[Episode], paper: float | None) -> dict[str, Any]:
+    """Success rate with its Wilson interval, failure kinds, the shares, steps, replans, times.
+
+    ``repeated_action_share``: of the episodes whose first search found a plan, those whose plan
+    repeats an action; ``infeasible_share``: of the executed actions (not cut off by the step
+    limit), those the environment could not execute; ``unaccepted_share``: of the searches that
+    found a plan, those scoring below the accept threshold. Rates carry three decimals.
+    """
+    n = len(episodes)
+    wins = [e for e in episodes if e.success]
+    steps = [s for e in episodes for s in e.trace]
+    planned = [s for s in steps if s.planned]
+    found = [s for s in planned if s.plan]
+    executed = [s for s in steps if s.action and not s.cut_off]
+    infeasible = [s for s in executed if not s.feasible]
+    firsts = [e.trace[0].plan for e in episodes if e.trace and e.trace[0].plan]
+    repeated = sum(repeats_an_action(p) for p in firsts)
+    unaccepted = sum(not s.accepted for s in found)
+    ref = [s for s in planned if "reference_seconds" in s.info]
+    lo, hi = wilson(len(wins), n) if n else (0.0, 0.0)
+    return {
+        "tasks": n,
+        "successes": len(wins),
+        "success_rate": round(len(wins) / n, 3) if n else 0.0,
+        "success_ci": [round(lo, 3), round(hi, 3)],
+        "paper": paper,
+        "failure_kinds": {k: sum(e.failure == k for e in episodes) for k in FAILURE_KINDS},
+        "first_plans": len(firsts),
+        "repeated_action_plans": repeated,
+        "repeated_action_share": _share(repeated, len(firsts)),
+        "executed_actions": len(executed),
+        "infeasible_executions": len(infeasible),
+        "infeasible_share": _share(len(infeasible), len(executed)),
+        "infeasible_reasons": dict(Counter(s.reason for s in infeasible)),
+        "found_plans": len(found),
+        "unaccepted_plans": unaccepted,
+        "unaccepted_share": _share(unaccepted, len(found)),
+        "mean_steps_success": float(np.mean([e.steps for e in wins])) if wins else None,
+        "mean_replans": float(np.mean([e.replans for e in episodes])) if episodes else 0.0,
+        "planning_steps": len(planned),
+        "planning_time": _ms([s.seconds for s in planned]),
+        "planning_wall_time": _ms([s.info["wall_seconds"] for s in planned if s.info]),
+        "reference_time": _ms([s.info["reference_seconds"] for s in ref]),
+        "reference_identical": sum(bool(s.info["identical"]) for s in ref),
+        "reference_compared": len(ref),
+    }
+
+
 @dataclass
 class SettingResult:
     """The episodes of one evaluated setting and how they were produced."""
@@ -48,41 +116,19 @@ class SettingResult:
     search: dict[str, Any] = field(default_factory=dict)
     seed: int = TEST_SEED
     seconds: float = 0.0
+    replan: bool = True
+    """Closed loop (replanning after every action) or open loop (the first plan only)."""
 
     def summary(self) -> dict[str, Any]:
-        """Success rate, failure kinds, steps, replans and planning times (ms)."""
-        eps = self.episodes
-        n = len(eps)
-        wins = [e for e in eps if e.success]
-        steps = [s for e in eps for s in e.trace]
-        ref = [s for s in steps if "reference_seconds" in s.info]
-        kinds = {k: sum(e.failure == k for e in eps) for k in FAILURE_KINDS}
-        return {
-            "tasks": n,
-            "successes": len(wins),
-            "success_rate": len(wins) / n if n else 0.0,
-            "paper": self.setting.paper,
-            "failure_kinds": kinds,
-            "mean_steps_success": float(np.mean([e.steps for e in wins])) if wins else None,
-            "mean_replans": float(np.mean([e.replans for e in eps])) if eps else 0.0,
-            "infeasible_executions": sum(
-                not s.feasible for s in steps if s.action and not s.cut_off
-            ),
-            "infeasible_reasons": dict(
-                Counter(s.reason for s in steps if s.action and not s.feasible and not s.cut_off)
-            ),
-            "planning_steps": len(steps),
-            "planning_time": _ms([s.seconds for s in steps]),
-            "planning_wall_time": _ms([s.info["wall_seconds"] for s in steps if s.info]),
-            "reference_time": _ms([s.info["reference_seconds"] for s in ref]),
-            "reference_identical": sum(bool(s.info["identical"]) for s in ref),
-            "reference_compared": len(ref),
-        }
+        """:func:`summarise` of the episodes, against the paper's figure for this mode."""
+        paper = self.setting.paper if self.replan else self.setting.paper_open_loop
+        return summarise(self.episodes, paper)
 
     def to_json(self) -> dict[str, Any]:
         s = self.setting
         return {
             "setting": s.name,
+            "mode": MODES[self.replan],
             "env": s.setting,
             "split": s.split,
             "title": s.title,
@@ -106,9 +152,10 @@ def evaluate_setting(
     search: dict[str, Any] | None = None,
     reference_tasks: int | None = None,
     max_actions: int = MAX_ABSTRACT_ACTIONS,
+    replan: bool = True,
     progress: bool = True,
 ) -> SettingResult:
-    """Run ``num_tasks`` test tasks (seeds ``seed + i``) of ``setting`` in closed loop.
+    """Run ``num_tasks`` tasks (seeds ``seed + i``) of ``setting``, open loop unless ``replan``.
 
     With a :class:`BundleSource` that checks the reference planner, ``reference_tasks`` limits
     that check to the first tasks (``None``: all).
@@ -122,8 +169,8 @@ def evaluate_setting(
     for i, s in enumerate(bar):
         if wants_reference:
             source.reference = reference_tasks is None or i < reference_tasks  # type: ignore[attr-defined]
-        episodes.append(run_episode(env, s, source, max_actions=max_actions))
-        bar.set_postfix(success=f"{sum(e.success for e in episodes) / len(episodes):.2f}")
+        episodes.append(run_episode(env, s, source, replan=replan, max_actions=max_actions))
+        bar.set_postfix(success=f"{sum(e.success for e in episodes) / len(episodes):.3f}")
     if wants_reference:
         source.reference = True  # type: ignore[attr-defined]
     return SettingResult(
@@ -133,6 +180,7 @@ def evaluate_setting(
         search or {},
         seed,
         time.perf_counter() - start,
+        replan,
     )
 
 
@@ -157,30 +205,52 @@ def check_bundle(bundle: Bundle) -> None:
         )
 
 
+def open_planner(bundle_dir: str | Path, threads: int | None = None) -> Planner:
+    """The planner of a checked BabyAI bundle; ``threads=None``: the count the bundle stores."""
+    import parl
+
+    check_bundle(load_bundle(bundle_dir))
+    return parl.load(bundle_dir, **({} if threads is None else {"threads": threads}))
+
+
+def search_settings(planner: Planner, **given: Any) -> SearchSettings:
+    """The planner's settings (those its bundle stores) with each ``given`` one not ``None``."""
+    return replace(planner.settings, **{k: v for k, v in given.items() if v is not None})
+
+
+def planner_threads(planner: Planner) -> int:
+    """The planner's inference threads (1 where the planner does not say)."""
+    return int(getattr(planner, "threads", 1))
+
+
+def search_record(planner: Planner, settings: SearchSettings) -> dict[str, Any]:
+    """The settings and thread count a run used, as its results file records them."""
+    return {**settings.as_dict(), "threads": planner_threads(planner)}
+
+
 def evaluate_bundle(
     bundle_dir: str | Path,
     settings: list[str],
     *,
     num_tasks: int = DEFAULT_TASKS,
     seed: int = TEST_SEED,
-    search: SearchSettings | None = None,
+    search: dict[str, Any] | None = None,
+    threads: int | None = None,
     reference: bool = False,
     reference_tasks: int | None = None,
-    threads: int = 1,
+    replan: bool = True,
     progress: bool = True,
 ) -> list[SettingResult]:
-    """Evaluate one BabyAI bundle on each named setting (see :data:`EVAL_SETTINGS`)."""
-    import parl
+    """Evaluate one BabyAI bundle on each named setting (see :data:`EVAL_SETTINGS`).
 
-    bundle = load_bundle(bundle_dir)
-    check_bundle(bundle)
-    seeds = task_seeds(num_tasks, seed)
-    check_disjoint(bundle.manifest, seeds)
+    ``search`` overrides single search settings (a ``None`` value keeps the bundle's); ``threads``
+    likewise. The results record the settings actually used.
+    """
     specs = [eval_setting(s) for s in settings]
-    search = search or SearchSettings()
-    planner = parl.load(bundle_dir, threads=threads, settings=search)
-    source = BundleSource(planner, search, reference=reference, threads=threads)
-    meta = {**search.as_dict(), "threads": threads}
+    check_disjoint(load_bundle(bundle_dir).manifest, task_seeds(num_tasks, seed))
+    planner = open_planner(bundle_dir, threads)
+    used = search_settings(planner, **(search or {}))
+    source = BundleSource(planner, used, reference=reference, threads=planner_threads(planner))
     return [
         evaluate_setting(
             spec,
@@ -188,8 +258,9 @@ def evaluate_bundle(
             num_tasks=num_tasks,
             seed=seed,
             source_name=f"bundle {Path(bundle_dir)}",
-            search=meta,
+            search=search_record(planner, used),
             reference_tasks=reference_tasks,
+            replan=replan,
             progress=progress,
         )
         for spec in specs

@@ -1,9 +1,11 @@
-"""Results files: one JSON per evaluated setting, plus a Markdown summary and a bar chart.
+"""Results files: one JSON per evaluated setting and mode, plus a Markdown summary and a chart.
 
-A results directory accumulates ``success-<setting>.json`` (every episode) and
-``f1-<name>.json`` files; :func:`write_summary` rebuilds ``summary.json``, ``results.md`` and
-``success.png`` (ours against the paper's Table 1) from whatever is there, so settings evaluated
-with different bundles, at different times, end up in one table.
+A results directory accumulates ``success-<setting>.json`` (closed loop, every episode),
+``open-loop-<setting>.json`` (without replanning) and ``f1-<name>.json`` files;
+:func:`write_summary` rebuilds ``summary.json``, ``results.md`` and ``success.png`` (ours against
+the paper's Table 1, with 95% Wilson intervals) from whatever is there, so settings evaluated with
+different bundles, at different times, end up in one table. Summaries are recomputed from the
+stored episodes, so every table has the same columns whichever version wrote the file.
 """
 
 from __future__ import annotations
@@ -13,12 +15,15 @@ import os
 from pathlib import Path
 from typing import Any
 
-from parl.eval.harness import SettingResult
+from parl.eval.harness import MODES, SettingResult, summarise
+from parl.eval.intervals import interval_text, rate_text
 from parl.eval.tasks import EVAL_SETTINGS
 from parl.planner import SearchSettings
-from parl.planning.closed_loop import FAILURE_KINDS
+from parl.planning.closed_loop import FAILURE_KINDS, Episode
 
 TARGET = 0.95
+PREFIX = {"closed loop": "success", "open loop": "open-loop"}
+"""Results file name prefix by mode."""
 
 
 def _write(path: Path, text: str) -> Path:
@@ -29,18 +34,26 @@ def _write(path: Path, text: str) -> Path:
 
 
 def write_setting(result: SettingResult, out_dir: str | Path) -> Path:
-    """Write ``success-<setting>.json`` with every episode; returns its path."""
+    """Write ``success-<setting>.json`` (open loop: ``open-loop-<setting>.json``) with every
+    episode; returns its path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    return _write(
-        out / f"success-{result.setting.name}.json", json.dumps(result.to_json(), indent=1)
-    )
+    name = f"{PREFIX[MODES[result.replan]]}-{result.setting.name}.json"
+    return _write(out / name, json.dumps(result.to_json(), indent=1))
 
 
-def load_results(out_dir: str | Path) -> list[dict[str, Any]]:
-    """The setting results in ``out_dir``, in Table 1's order."""
+def load_results(out_dir: str | Path, mode: str = MODES[True]) -> list[dict[str, Any]]:
+    """The results of one mode in ``out_dir``, in Table 1's order, summaries recomputed."""
     order = list(EVAL_SETTINGS)
-    found = [json.loads(p.read_text()) for p in Path(out_dir).glob("success-*.json")]
+    found = []
+    for path in Path(out_dir).glob(f"{PREFIX[mode]}-*.json"):
+        r = json.loads(path.read_text())
+        spec = EVAL_SETTINGS.get(r["setting"])
+        paper = r["summary"].get("paper")
+        if spec is not None:
+            paper = spec.paper if mode == MODES[True] else spec.paper_open_loop
+        episodes = [Episode.from_json(e) for e in r["episodes"]]
+        found.append({**r, "mode": mode, "summary": summarise(episodes, paper)})
     return sorted(found, key=lambda r: order.index(r["setting"]) if r["setting"] in order else 99)
 
 
@@ -48,41 +61,50 @@ def _fmt(value: float | None, digits: int = 1) -> str:
     return "–" if value is None else f"{value:.{digits}f}"
 
 
+def _search(r: dict[str, Any]) -> str:
+    q = r.get("search", {})
+    if "beam_width" not in q:
+        return r["source"]
+    default_batch = SearchSettings.transition_batch
+    return (
+        f"beam {q['beam_width']}, horizon {q['horizon']}, threshold {q['accept_threshold']}"
+        + (", dedupe" if q.get("dedupe") else "")
+        + (f", {q['threads']} threads" if q.get("threads", 1) > 1 else "")
+        + (
+            f", transition batch {q['transition_batch']}"
+            if q.get("transition_batch", default_batch) != default_batch
+            else ""
+        )
+    )
+
+
 def success_table(results: list[dict[str, Any]]) -> str:
-    """The Markdown table of success rates, failure kinds and planning times."""
+    """The Markdown table of success rates (95% Wilson intervals), failure kinds, the shares of
+    repeated-action first plans, infeasible executed actions and unaccepted plans, and times."""
     head = (
-        "| Setting | Tasks | Success | Paper | "
+        "| Setting | Tasks | Success | 95% CI | Paper | "
         + " | ".join(k.capitalize() for k in FAILURE_KINDS)
-        + " | Replans (mean) | Plan ms median / p95 | Reference ms median / p95"
+        + " | Repeated-action first plans | Infeasible executed | Unaccepted plans"
+        " | Replans (mean) | Plan ms median / p95 | Reference ms median / p95"
         " | Identical plans | Search | Planner |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in results:
-        s, q = r["summary"], r.get("search", {})
+        s = r["summary"]
         t, ref = s["planning_time"], s["reference_time"]
-        search = (
-            f"beam {q['beam_width']}, horizon {q['horizon']}, threshold {q['accept_threshold']}"
-            + (", dedupe" if q.get("dedupe") else "")
-            + (f", {q['threads']} threads" if q.get("threads", 1) > 1 else "")
-            + (
-                f", transition batch {q['transition_batch']}"
-                if q.get("transition_batch", SearchSettings.transition_batch)
-                != SearchSettings.transition_batch
-                else ""
-            )
-            if "beam_width" in q
-            else r["source"]
-        )
         identical = (
             f"{s['reference_identical']}/{s['reference_compared']}"
             if s["reference_compared"]
             else "–"
         )
         lines.append(
-            f"| {r['title']} | {s['tasks']} | **{s['success_rate']:.2f}** | {s['paper']:.2f} | "
+            f"| {r['title']} | {s['tasks']} | **{rate_text(s['success_rate'])}**"
+            f" | {interval_text(s['success_ci'])} | {rate_text(s['paper'])} | "
             + " | ".join(str(s["failure_kinds"][k]) for k in FAILURE_KINDS)
-            + f" | {s['mean_replans']:.1f} | {_fmt(t['median_ms'])} / {_fmt(t['p95_ms'])}"
-            f" | {_fmt(ref['median_ms'])} / {_fmt(ref['p95_ms'])} | {identical} | {search}"
+            + f" | {rate_text(s['repeated_action_share'])} | {rate_text(s['infeasible_share'])}"
+            f" | {rate_text(s['unaccepted_share'])}"
+            f" | {s['mean_replans']:.1f} | {_fmt(t['median_ms'])} / {_fmt(t['p95_ms'])}"
+            f" | {_fmt(ref['median_ms'])} / {_fmt(ref['p95_ms'])} | {identical} | {_search(r)}"
             f" | {r['source']} |"
         )
     return "\n".join(lines)
@@ -134,44 +156,65 @@ def f1_paper_table(tables: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def plot_success(results: list[dict[str, Any]], path: Path) -> Path:
-    """A bar chart of our success rates against the paper's, with the 0.95 target."""
+def plot_success(
+    results: list[dict[str, Any]], path: Path, open_loop: list[dict[str, Any]] | None = None
+) -> Path:
+    """Bars of our success rates (with replanning, and without where evaluated) against the
+    paper's, with 95% Wilson intervals as error bars and the 0.95 target."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    names = [r["title"].replace(" (", "\n(") for r in results]
-    ours = [r["summary"]["success_rate"] for r in results]
-    paper = [r["summary"]["paper"] for r in results]
-    x = np.arange(len(results))
-    fig, ax = plt.subplots(figsize=(max(5, 2.2 * len(results)), 4))
-    ax.bar(x - 0.2, paper, 0.4, label="PARL paper (high only)", color="#9bb7d4")
-    bars = ax.bar(x + 0.2, ours, 0.4, label="parl (Rust planner + oracle)", color="#1f5a96")
-    ax.bar_label(bars, fmt="%.2f", fontsize=8)
+    names = [
+        s for s in EVAL_SETTINGS if any(r["setting"] == s for r in results + (open_loop or []))
+    ]
+    by_mode = {"closed": {r["setting"]: r for r in results}}
+    by_mode["open"] = {r["setting"]: r for r in open_loop or []}
+    series = [("closed", "parl, replanning", "#1f5a96")]
+    if by_mode["open"]:
+        series.append(("open", "parl, no replanning", "#e08a2c"))
+    width = 0.8 / (1 + len(series))
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(max(5, 2.4 * len(names)), 4))
+    paper = [EVAL_SETTINGS[n].paper for n in names]
+    ax.bar(x - 0.4 + width / 2, paper, width, label="PARL paper (high only)", color="#9bb7d4")
+    for i, (mode, label, colour) in enumerate(series, 1):
+        rows = [by_mode[mode].get(n) for n in names]
+        rate = [r["summary"]["success_rate"] if r else np.nan for r in rows]
+        ci = [r["summary"]["success_ci"] if r else (np.nan, np.nan) for r in rows]
+        err = np.array([[p - lo, hi - p] for p, (lo, hi) in zip(rate, ci, strict=True)]).T
+        bars = ax.bar(x - 0.4 + (i + 0.5) * width, rate, width, yerr=err, capsize=3,
+                      label=label, color=colour)  # fmt: skip
+        ax.bar_label(bars, [f"{v:.3f}" if v == v else "" for v in rate], fontsize=7, padding=2)
     ax.axhline(TARGET, color="#c0392b", linestyle="--", linewidth=1, label=f"target {TARGET}")
-    ax.set_xticks(x, names, fontsize=8)
-    ax.set_ylim(0, 1.05)
-    ax.set_ylabel("success rate")
-    ax.set_title("BabyAI high-level success (100 test tasks each)")
-    ax.legend(fontsize=8, loc="lower left")
+    ax.set_xticks(x, [EVAL_SETTINGS[n].title.replace(" (", "\n(") for n in names], fontsize=8)
+    ax.set_ylim(0, 1.08)
+    ax.set_ylabel("success rate (95% Wilson interval)")
+    counts = sorted({r["summary"]["tasks"] for r in results + (open_loop or [])})
+    tasks = f"{counts[0]} test tasks each" if len(counts) == 1 else "test tasks"
+    ax.set_title(f"BabyAI high-level success ({tasks})")
+    ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
 
 
+def _entry(r: dict[str, Any]) -> dict[str, Any]:
+    return {"search": r.get("search"), "source": r["source"], **r["summary"]}
+
+
 def write_summary(out_dir: str | Path) -> dict[str, Path]:
     """Rebuild ``summary.json``, ``results.md`` and ``success.png`` from ``out_dir``."""
     out = Path(out_dir)
     results = load_results(out)
+    open_loop = load_results(out, MODES[False])
     f1 = [json.loads(p.read_text()) for p in sorted(out.glob("f1-*.json"))]
     summary = {
-        "settings": {
-            r["setting"]: {"search": r.get("search"), "source": r["source"], **r["summary"]}
-            for r in results
-        },
+        "settings": {r["setting"]: _entry(r) for r in results},
+        "open_loop": {r["setting"]: _entry(r) for r in open_loop},
         "f1": f1,
     }
     paths = {"summary": _write(out / "summary.json", json.dumps(summary, indent=1))}
@@ -179,17 +222,31 @@ def write_summary(out_dir: str | Path) -> dict[str, Path]:
     if results:
         md += [
             "High-level success over test tasks (oracle controller, replanning after every"
-            " abstract action, a failed action masked at the next root), against the paper's"
-            f' Table 1 "Ours (high only)"; target {TARGET}. Planning times are per replanning'
-            " step (Rust: the search's own total, encoding included; reference: the numpy"
-            " planner over onnxruntime on the same state, encoding included).",
+            " abstract action, a failed action masked at the next root, a plan below the accept"
+            " threshold executed anyway), against the paper's"
+            f' Table 1 "Ours (high only)"; target {TARGET}. 95% CI: the Wilson interval. Shares:'
+            " first plans repeating an abstract action, executed actions the environment could"
+            " not execute, plans scoring below the accept threshold. Planning times are per"
+            " replanning step (Rust: the search's own total, encoding included; reference: the"
+            " numpy planner over onnxruntime on the same state, encoding included).",
             "",
             success_table(results),
             "",
-            "![success rates](success.png)",
+        ]
+    if open_loop:
+        md += [
+            "## Without replanning",
+            "",
+            "The first plan executed open loop with the oracle controller, action after action;"
+            " the episode ends when the plan ends, an action fails, or the mission is done. Paper:"
+            " its no-replanning ablation, where it reports one.",
+            "",
+            success_table(open_loop),
             "",
         ]
-        paths["chart"] = plot_success(results, out / "success.png")
+    if results or open_loop:
+        md += ["![success rates](success.png)", ""]
+        paths["chart"] = plot_success(results, out / "success.png", open_loop)
     if f1:
         md += [
             "## Feasibility F1 (percent)",

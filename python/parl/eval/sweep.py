@@ -1,8 +1,8 @@
 """Search-settings sweeps: success and planning time of a bundle over a grid of settings.
 
-Sweeps run on *validation* tasks (seeds from :data:`VALIDATION_SEED`, disjoint from the test
-seeds and from training collections), so that the settings chosen for the test run are not tuned
-on the test tasks themselves.
+Sweeps run on *validation* tasks (seeds from :data:`~parl.eval.tasks.VALIDATION_SEED`, disjoint
+from the test seeds and from training collections), so that the settings chosen for the test run
+are not tuned on the test tasks themselves. A grid axis left out keeps the bundle's stored value.
 """
 
 from __future__ import annotations
@@ -11,39 +11,48 @@ import itertools
 from pathlib import Path
 from typing import Any
 
-from parl.eval.harness import evaluate_setting
-from parl.planner import SearchSettings
+from parl.eval.harness import (
+    evaluate_setting,
+    open_planner,
+    search_record,
+    search_settings,
+)
+from parl.eval.intervals import interval_text, rate_text
+from parl.eval.tasks import VALIDATION_SEED
 from parl.planning.sources import BundleSource
-
-VALIDATION_SEED = 1_100_000
 
 
 def sweep(
     bundle_dir: str | Path,
     setting: str,
     *,
-    beams: list[int],
-    horizons: list[int],
-    thresholds: list[float],
+    beams: list[int] | None = None,
+    horizons: list[int] | None = None,
+    thresholds: list[float] | None = None,
     num_tasks: int = 50,
     seed: int = VALIDATION_SEED,
-    threads: int = 1,
-    dedupe: bool = False,
-    transition_batch: int = SearchSettings.transition_batch,
+    threads: int | None = None,
+    dedupe: bool | None = None,
+    transition_batch: int | None = None,
+    replan: bool = True,
     progress: bool = True,
 ) -> list[dict[str, Any]]:
-    """One row per (beam, horizon, threshold): success rate, failure kinds, planning ms."""
-    import parl
-    from parl.bundle import load_bundle
-    from parl.eval.harness import check_bundle
-    from parl.eval.tasks import check_disjoint, task_seeds
+    """One row per (beam, horizon, threshold): success rate and interval, shares, planning ms.
 
-    check_bundle(load_bundle(bundle_dir))
+    ``None`` (an axis, ``dedupe``, ``transition_batch``, ``threads``): the bundle's stored value.
+    """
+    from parl.bundle import load_bundle
+    from parl.eval.tasks import check_disjoint, eval_setting, task_seeds
+
+    eval_setting(setting)
     check_disjoint(load_bundle(bundle_dir).manifest, task_seeds(num_tasks, seed))
-    planner = parl.load(bundle_dir, threads=threads)
+    planner = open_planner(bundle_dir, threads)
     rows = []
-    for beam, horizon, threshold in itertools.product(beams, horizons, thresholds):
-        search = SearchSettings(
+    for beam, horizon, threshold in itertools.product(
+        beams or [None], horizons or [None], thresholds or [None]
+    ):
+        search = search_settings(
+            planner,
             beam_width=beam,
             horizon=horizon,
             accept_threshold=threshold,
@@ -55,33 +64,30 @@ def sweep(
             BundleSource(planner, search),
             num_tasks=num_tasks,
             seed=seed,
+            replan=replan,
             progress=progress,
         )
         s = result.summary()
+        keys = ("tasks", "success_rate", "success_ci", "failure_kinds", "mean_replans")
+        shares = ("repeated_action_share", "infeasible_share", "unaccepted_share")
         rows.append(
             {
                 "setting": setting,
-                "beam_width": beam,
-                "horizon": horizon,
-                "accept_threshold": threshold,
-                "dedupe": dedupe,
-                "transition_batch": transition_batch,
-                "threads": threads,
-                "tasks": s["tasks"],
-                "success_rate": s["success_rate"],
-                "failure_kinds": s["failure_kinds"],
+                "replan": replan,
+                **search_record(planner, search),
+                **{k: s[k] for k in keys + shares},
                 "median_ms": s["planning_time"]["median_ms"],
                 "p95_ms": s["planning_time"]["p95_ms"],
-                "mean_replans": s["mean_replans"],
             }
         )
     return rows
 
 
 def sweep_markdown(rows: list[dict[str, Any]]) -> str:
-    """The sweep as a Markdown table."""
+    """The sweep as a Markdown table (rates with three decimals, 95% Wilson intervals)."""
     head = (
-        "| Setting | Beam | Horizon | Threshold | Tasks | Success | Failures"
+        "| Setting | Beam | Horizon | Threshold | Dedupe | Tasks | Success | 95% CI | Failures"
+        " | Repeated-action first plans | Infeasible executed | Unaccepted plans"
         " | Plan ms median | p95 |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
@@ -89,7 +95,10 @@ def sweep_markdown(rows: list[dict[str, Any]]) -> str:
         kinds = ", ".join(f"{k} {v}" for k, v in r["failure_kinds"].items() if v) or "–"
         lines.append(
             f"| {r['setting']} | {r['beam_width']} | {r['horizon']} | {r['accept_threshold']}"
-            f" | {r['tasks']} | {r['success_rate']:.2f} | {kinds} | {r['median_ms']:.1f}"
-            f" | {r['p95_ms']:.1f} |"
+            f" | {'yes' if r['dedupe'] else 'no'} | {r['tasks']}"
+            f" | {rate_text(r['success_rate'])} | {interval_text(r['success_ci'])} | {kinds}"
+            f" | {rate_text(r['repeated_action_share'])} | {rate_text(r['infeasible_share'])}"
+            f" | {rate_text(r['unaccepted_share'])}"
+            f" | {r['median_ms']:.1f} | {r['p95_ms']:.1f} |"
         )
     return "\n".join(lines)

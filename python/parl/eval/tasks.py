@@ -1,10 +1,14 @@
 """The evaluated BabyAI settings of the issue and the paper, their test seeds and envs.
 
 Each :class:`EvalSetting` is one column of the paper's Table 1 ("Ours (high only)"): a setting, the
-test part of a split, and the paper's success rate. Test task ``i`` is the episode of seed
-``seed + i``; the default :data:`TEST_SEED` lies far above the seeds a collection uses for
-training (trajectory ``j`` of ``parl data collect`` is seed ``seed + j``, from 0 by default), and
-:func:`check_disjoint` refuses seeds that a bundle's recorded training data used.
+test part of a split, and the paper's success rates with and without replanning. Task ``i`` is the
+episode of seed ``seed + i``. Three disjoint seed ranges:
+
+* training: trajectory ``j`` of ``parl data collect`` is seed ``seed + j``, from 0 by default;
+  :func:`check_disjoint` refuses evaluation seeds that a bundle's recorded training data used;
+* test: :data:`DEFAULT_TASKS` (500) tasks from :data:`TEST_SEED`, the reported figures;
+* validation: from :data:`VALIDATION_SEED`, 100,000 above the test seeds, where search settings
+  and runner rules are chosen (``parl eval sweep``, ``diagnose``), never on the test tasks.
 """
 
 from __future__ import annotations
@@ -16,7 +20,8 @@ from typing import Any
 from parl.errors import InputError
 
 TEST_SEED = 1_000_000
-DEFAULT_TASKS = 100
+DEFAULT_TASKS = 500
+VALIDATION_SEED = 1_100_000
 
 
 @dataclass(frozen=True)
@@ -28,6 +33,9 @@ class EvalSetting:
     split: str
     title: str
     paper: float
+    """The paper's success rate with replanning."""
+    paper_open_loop: float | None = None
+    """The paper's success rate without replanning, where it reports one."""
 
     def options(self) -> dict[str, Any]:
         from parl.envs.babyai import split_options
@@ -47,7 +55,7 @@ EVAL_SETTINGS: dict[str, EvalSetting] = {
     for s in (
         EvalSetting("key-door", "key-door", "longer-steps", "Key-Door (longer steps)", 0.87),
         EvalSetting(
-            "all-objects", "all-objects", "longer-steps", "All-Objects (longer steps)", 0.89
+            "all-objects", "all-objects", "longer-steps", "All-Objects (longer steps)", 0.89, 0.65
         ),
         EvalSetting(
             "two-corridors", "two-corridors", "longer-steps", "Two-Corridors (longer steps)", 0.94

@@ -1,10 +1,26 @@
-"""One closed-loop episode: plan, execute the first abstract action, replan, until done.
+"""One episode of a plan source on a BabyAI task, with or without replanning.
 
-At every replanning step the source plans from the current observation to the goal parsed from
-the mission; the oracle controller executes the plan's first action; an action that just failed is
-masked at the root of the next search. An action that changed nothing (it failed before moving,
-or picked up what was already carried) is masked too, and the masks accumulate while the state
-stays the same: the deterministic search would otherwise propose the same action again.
+**Closed loop** (the default): at every replanning step the source plans from the current
+observation to the goal parsed from the mission; the oracle controller executes the plan's first
+action; replan. An action that just failed is masked at the root of the next search. An action
+that changed nothing (it failed before moving, or picked up what was already carried) is masked
+too, and the masks accumulate while the state stays the same: the deterministic search would
+otherwise propose the same action again.
+
+**Open loop** (``replan=False``, the paper's "without replanning" ablation): the first plan is
+executed action after action with the oracle controller, no replanning and no masks; the episode
+ends when the plan ends (``"plan ended"``), an action fails (``"action failed"``) or the mission
+is done. Steps after the first record the rest of that plan and ``planned=False``.
+
+**Unaccepted plans** (score below the accept threshold) are executed anyway: a plan is "no plan"
+only when the search found no sequence reaching the goal. The other rule, stopping at an unaccepted
+plan as ``no plan``, was compared on the first 40 validation tasks (seeds from ``VALIDATION_SEED``)
+at threshold 0.99. Executing anyway against stopping, with replanning: the shipped Key-Door bundle
+(beam 8) 39/40 against 18/40 (57 of 312 plans unaccepted); the All-Objects explore-v5 bundle (beam
+64, dedupe) 38/40 against 13/40 (68 of 255). Open loop: 2/40 against 1/40, and 37/40 against 15/40.
+A below-threshold plan is mostly still right; when it is not, the failed action is masked and the
+next plan corrects it.
+
 The episode succeeds when the env reports the mission done within its 200 low-level steps. Each
 step records the action, whether the environment could execute it, whether it brought the true
 goal one symbolic step closer, and the planning time.
@@ -14,13 +30,14 @@ Failure kinds (:func:`failure_kind`), by cause:
 * ``no plan``: the search found no sequence reaching the goal;
 * ``step limit``: every executed action was feasible and progressed, but 200 steps ran out;
 * ``infeasible plan``: the planner chose an action the environment could not execute;
-* ``wrong plan``: every action was feasible, yet some did not lead towards the goal.
+* ``wrong plan``: every action was feasible, yet some did not lead towards the goal (or, open
+  loop, the plan ended before the mission was done).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -34,7 +51,7 @@ FAILURE_KINDS = ("wrong plan", "infeasible plan", "no plan", "step limit")
 
 @dataclass
 class Step:
-    """One replanning step and the execution of its first action."""
+    """One executed action and the plan it came from (closed loop: one replanning step)."""
 
     plan: list[str]
     scores: list[float]
@@ -48,11 +65,13 @@ class Step:
     cut_off: bool = False
     """The step limit ended the episode during this action."""
     info: dict[str, Any] = field(default_factory=dict)
+    planned: bool = True
+    """Whether the search ran for this step (open loop: only for the first)."""
 
 
 @dataclass
 class Episode:
-    """The outcome of one test task."""
+    """The outcome of one task."""
 
     seed: int
     mission: str
@@ -67,12 +86,20 @@ class Episode:
     @property
     def replans(self) -> int:
         """Planning calls after the first."""
-        return max(0, len(self.trace) - 1)
+        return max(0, sum(s.planned for s in self.trace) - 1)
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
         out["replans"] = self.replans
         return out
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Episode:
+        """The episode of :meth:`to_json` (older files without ``planned`` read as planned)."""
+        keys = {f.name for f in fields(Step)}
+        trace = [Step(**{k: v for k, v in s.items() if k in keys}) for s in data["trace"]]
+        own = {f.name for f in fields(cls)} - {"trace"}
+        return cls(**{k: v for k, v in data.items() if k in own}, trace=trace)
 
 
 def failure_kind(episode: Episode) -> str | None:
@@ -101,15 +128,17 @@ def run_episode(
     seed: int,
     source: PlanSource,
     *,
+    replan: bool = True,
     max_actions: int = MAX_ABSTRACT_ACTIONS,
     max_feasible: int | None = None,
     on_step: Callable[[Step, Proposal], None] | None = None,
 ) -> Episode:
-    """Reset ``env`` (a PARL BabyAI env, possibly wrapped) with ``seed`` and run the loop.
+    """Reset ``env`` (a PARL BabyAI env, possibly wrapped) with ``seed`` and run the episode.
 
-    ``on_step`` is called after each plan, before its first action is executed (the demo uses it
-    to caption frames). With ``max_feasible`` the episode ends (``"action limit"``) once that
-    many actions were executed successfully (on-policy data collection caps episodes this way).
+    ``replan=False`` runs it open loop. ``on_step`` is called before each action is executed
+    with the plan it heads (the demo uses it to caption frames). With ``max_feasible`` the episode
+    ends (``"action limit"``) once that many actions were executed successfully (on-policy data
+    collection caps episodes this way).
     """
     from parl.envs.babyai import execute, goal_action
     from parl.language import goal_from_sentence
@@ -122,18 +151,28 @@ def run_episode(
     episode = Episode(seed, mission, str(goal), int(info["plan_length"]))
     exclude: list[AbstractAction] = []
     distance = _distance(u, truth)
+    proposal = Proposal(())
     while True:
         if len(episode.trace) >= max_actions:
             episode.end = "action limit"
             break
         before = u.last_obs.copy()
-        proposal = source.propose(env, before.astype("float32"), goal, exclude)
+        planned = replan or not episode.trace
+        if planned:
+            proposal = source.propose(env, before.astype("float32"), goal, exclude)
+        else:
+            rest = proposal.actions[1:]
+            proposal = replace(proposal, actions=rest, scores=proposal.scores[1:], seconds=0.0)
+            if not rest:
+                episode.end = "plan ended"
+                break
         step = Step(
             [str(a) for a in proposal.actions],
             [float(s) for s in proposal.scores],
             bool(proposal.accepted),
             float(proposal.seconds),
-            info=dict(proposal.info),
+            info=dict(proposal.info) if planned else {},
+            planned=planned,
         )
         episode.trace.append(step)
         if not proposal.found:
@@ -162,6 +201,9 @@ def run_episode(
             exclude = [] if result.success else [action]
         if result.truncated or episode.steps >= u.max_steps:
             episode.end = "step limit"
+            break
+        if not replan and not result.success:
+            episode.end = "action failed"
             break
         if max_feasible is not None and sum(s.feasible for s in episode.trace) >= max_feasible:
             episode.end = "action limit"
