@@ -249,9 +249,8 @@ class GridTransition(nn.Module):
 
     With ``flood_from_reach`` the new reach is flooded from the previous one (the agent ends an
     abstract action inside the region it could walk to, and no action here closes a way) through
-    the new passability, instead of from a start cell the gates pick out of T's output: on the
-    red-key split that start gate fired at the never-seen red key's own cell in the rolled latent
-    (0.55-0.68 after the first door opened), so the flood reached the key behind locked doors.
+    the new passability, instead of from a start cell the gates pick out of T's output (a learned
+    start gate can fire at an unseen object's own cell and flood it behind locked doors).
     """
 
     def __init__(self, cfg: GridModelConfig, flood: Flood | None = None) -> None:
@@ -344,7 +343,7 @@ class GridFeasibility(nn.Module):
     factor ``face(cell)``, the latent's last (flood) channel, detached: every action here acts on
     an object next to a cell the agent can walk to (the labels' rule), so "can it be reached"
     is read from the flood, not learned per word. Only the content match has to generalise to an
-    unseen combination (the red key); the ungated conjunctive query rated it 0.99 out of reach.
+    unseen combination (the red key).
     (The agent's own cell always has ``face = 1``: what it carries stays readable.)
     """
 
