@@ -32,10 +32,16 @@ touches = faces
 __all__ = ["Cell", "cell_path", "flood", "neighbours", "touches", "walk_actions"]
 
 
+#: :func:`walkable` of an empty cell, decided once: most cells a flood tries are empty.
+_EMPTY_WALKS = bool(walkable(*code(None)[::2]))
+
+
 def _open_to(obj, opened: Collection[int], locked_passable: bool) -> bool:
     """:func:`walkable` for a grid object, a locked door counted closed when ``opened`` holds its
     ``id`` or ``locked_passable``."""
-    kind, _, state = code(obj)
+    if obj is None:
+        return _EMPTY_WALKS
+    kind, _, state = obj.encode()
     if kind == DOOR and state == LOCKED and (locked_passable or id(obj) in opened):
         state = CLOSED
     return bool(walkable(kind, state))
