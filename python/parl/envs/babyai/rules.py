@@ -42,6 +42,7 @@ NOTHING = (0, 0)  # the carried (type, colour) when the agent holds nothing
 
 DIRS = ((1, 0), (0, 1), (-1, 0), (0, -1))  # minigrid's DIR_TO_VEC: right, down, left, up
 Cell = tuple[int, int]
+Values = int | np.ndarray  # one cell's channel value, or a whole channel
 
 
 def neighbours(cell: Cell) -> list[Cell]:
@@ -50,7 +51,7 @@ def neighbours(cell: Cell) -> list[Cell]:
     return [(x + dx, y + dy) for dx, dy in DIRS]
 
 
-def walkable(kind, state):
+def walkable(kind: Values, state: Values) -> bool | np.ndarray:
     """Whether a cell of type ``kind`` in ``state`` can be walked onto (ints or arrays).
 
     Empty cells, the agent's cell and doors that are not locked (closed ones the agent toggles).
@@ -85,7 +86,7 @@ def faces(reached: Collection[Cell], cell: Cell) -> bool:
     return any(n in reached for n in neighbours(cell))
 
 
-def opens(state, colour, held: tuple[int, int]):
+def opens(state: Values, colour: Values, held: tuple[int, int]) -> bool | np.ndarray:
     """Whether a door in ``state`` of ``colour`` opens with ``held`` carried (ints or arrays).
 
     A closed door opens; a locked one only for the key of its colour. ``held`` is the carried
