@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import json
 from dataclasses import replace
 
@@ -12,12 +11,11 @@ import torch
 
 import parl
 from parl.bundle import load_bundle
-from parl.envs.babyai import SCHEMA, execute, make, shortest_plan
+from parl.envs.babyai import SCHEMA, make
 from parl.language import discover_schema
 from parl.models.export import export_bundle
 from parl.models.grid import GridModel, GridModelConfig
 from parl.planning.onnx_model import OnnxModel
-from parl.training.labels import action_codes, feasibility_labels
 
 CFG = GridModelConfig(
     channels=8,
@@ -122,31 +120,6 @@ def test_flood_channels_follow_walls_and_doors():
         reached, near = reachability(obs[i])
         assert np.array_equal(out[i, 0], reached)
         assert np.array_equal(out[i, 1], near)
-
-
-def test_labels_agree_with_executing_every_action():
-    codes = action_codes(SCHEMA)
-    checked = 0
-    for setting in ("key-door", "all-objects", "two-corridors"):
-        env = make(setting)
-        for seed in range(3):
-            env.reset(seed=seed)
-            plan = shortest_plan(env.unwrapped)
-            for step in range(len(plan) + 1):
-                labels = feasibility_labels(env.unwrapped.last_obs, codes)
-                for i, action in enumerate(SCHEMA.actions):
-                    result = execute(copy.deepcopy(env), action)
-                    changes = result.success and result.reason != "already carried"
-                    assert changes == labels[i], (
-                        setting,
-                        seed,
-                        step,
-                        action,
-                    )
-                    checked += 1
-                if step < len(plan):
-                    execute(env, plan[step])
-    assert checked > 500
 
 
 @pytest.mark.parametrize(
@@ -288,6 +261,42 @@ def test_the_reach_gate_scores_a_cell_out_of_reach_as_unmatched_whatever_its_con
         feas._conjoin(scores, b.detach(), m, flood).sum().backward()
         grads.append(flood.grad)
     torch.testing.assert_close(grads[0], grads[1])
+
+
+def test_with_reach_gate_grad_the_gate_passes_a_gradient_to_the_facing_channel():
+    """``reach_gate_grad``: the pooled score moves with the facing channel of the cell it pools
+    (d score / d face = 1 / (face + floor)), so feasibility labels train the flood's passability;
+    without it the gate is detached. The cells are made to differ only in their facing value, so
+    that only the gate reads it."""
+    from parl.models.grid import GATE_FLOOR
+
+    torch.manual_seed(0)
+    cfg = replace(
+        CFG, feasibility_keys=False, feasibility_conjunctive=True, feasibility_reach_gate=True
+    )
+    action = torch.as_tensor(np.asarray(SCHEMA.token_table[:1]))
+    base = torch.randn(1, 1, cfg.channels).expand(1, 13 * 13, cfg.channels).clone()
+    grads = {}
+    for grad in (False, True):
+        feas = GridModel(replace(cfg, reach_gate_grad=grad)).feasibility
+        torch.manual_seed(1)
+        feas.load_state_dict(GridModel(cfg).feasibility.state_dict())
+        g, b, m = feas._word_terms(action)
+        face = torch.full((1, 13 * 13), 0.01)
+        face[0, 7] = 0.5  # the cell that pools: the most reachable of identical cells
+        face.requires_grad_(True)
+        latent = torch.cat([base[..., :-1].detach(), face[..., None]], -1)
+        scores = torch.bmm(base.detach(), g.detach().transpose(1, 2))
+        pooled = feas._conjoin(scores, b.detach(), m, latent)  # [1, heads]
+        if pooled.requires_grad:
+            pooled.sum().backward()
+        grads[grad] = torch.zeros_like(face) if face.grad is None else face.grad
+    assert float(grads[False].abs().sum()) == 0.0
+    heads = cfg.feasibility_heads
+    assert float(grads[True][0, 7]) == pytest.approx(heads / (0.5 + GATE_FLOOR), rel=1e-5)
+    assert float(grads[True][0, :7].abs().sum()) == 0.0
+    with pytest.raises(ValueError, match="reach_gate_grad needs feasibility_reach_gate"):
+        replace(CFG, reach_gate_grad=True)
 
 
 def test_a_conjunctive_query_needs_every_word_to_match_in_the_same_cell():

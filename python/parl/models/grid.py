@@ -63,6 +63,7 @@ class GridModelConfig:
     feasibility_keys: bool = True  # project cells to keys per pair (False: match the latent)
     feasibility_conjunctive: bool = False  # a cell's match is the product of its words' matches
     feasibility_reach_gate: bool = False  # a cell's match also times its facing flood channel
+    reach_gate_grad: bool = False  # the feasibility loss trains the flood through that gate
     word_dim: int = 32  # word embedding size
     mlp_hidden: int = 64  # hidden units of the feasibility MLP
     flood_steps: int = 40  # propagation steps of the reachability channel (0 = none)
@@ -92,6 +93,8 @@ class GridModelConfig:
                 "feasibility_conjunctive matches the latent per word: it needs"
                 " feasibility_keys = false"
             )
+        if self.reach_gate_grad and not self.feasibility_reach_gate:
+            raise ValueError("reach_gate_grad needs feasibility_reach_gate")
         if self.feasibility_reach_gate and not (self.feasibility_conjunctive and self.flood_steps):
             raise ValueError(
                 "feasibility_reach_gate multiplies the conjunctive match by the flood's facing"
@@ -344,6 +347,12 @@ class GridFeasibility(nn.Module):
     an object next to a cell the agent can walk to (the labels' rule), so "can it be reached"
     is read from the flood, not learned per word. Only the content match has to generalise to an
     unseen combination (the red key).
+
+    With ``reach_gate_grad`` the gate is not detached (and its floor is soft, ``log(face +
+    1e-4)``, so a cell out of reach still passes a gradient): the feasibility labels then train
+    the flood's passability, the only signal it gets when no reachability targets are given
+    (``reach_weight = 0``). Whether an object can be reached is learned from whether acting on
+    it succeeded, and passability stays a function of a cell's own content.
     (The agent's own cell always has ``face = 1``: what it carries stays readable.)
     """
 
@@ -359,6 +368,7 @@ class GridFeasibility(nn.Module):
         self.keys = nn.Linear(cfg.channels, hf) if cfg.feasibility_keys else nn.Identity()
         self.conjunctive = cfg.feasibility_conjunctive
         self.reach_gate = cfg.feasibility_reach_gate
+        self.gate_grad = cfg.reach_gate_grad
         if self.conjunctive:  # one match per word: applied to each word's embedding
             self.query: nn.Module = nn.Linear(cfg.word_dim, hf + self.heads)
         else:
@@ -408,7 +418,10 @@ class GridFeasibility(nn.Module):
         terms = log_sigmoid * mask[..., None, :]
         per_cell = terms.unflatten(-1, (-1, self.heads)).sum(-2)  # [..., cells, heads]
         if self.reach_gate and keys is not None:
-            face = keys[..., -1].detach().clamp(min=GATE_FLOOR).log()  # [B, cells]
+            if self.gate_grad:
+                face = (keys[..., -1].clamp(min=0.0) + GATE_FLOOR).log()  # [B, cells]
+            else:
+                face = keys[..., -1].detach().clamp(min=GATE_FLOOR).log()
             face = face[:, None, :, None] if per_cell.dim() == 4 else face[..., None]
             per_cell = per_cell + face
         return per_cell.amax(dim=-2)
