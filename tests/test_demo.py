@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import imageio.v2 as imageio
@@ -32,7 +33,7 @@ def test_demo_writes_a_captioned_gif(tmp_path: Path, babyai_bundle: Path) -> Non
     banner = np.asarray(frames[0])[:BANNER, :, :3]
     assert (banner < 100).any() and (banner > 200).any()  # dark text on white
     text = "\n".join(lines)
-    assert "Key-Door test task (seed 1000000)" in text
+    assert "Key-Door (longer steps) test task (seed 1000000)" in text
     assert "plan 1: score" in text and "feasibility" in text
     assert f"{episode.steps} low-level steps" in text
     assert episode.plan_length >= 5
@@ -53,3 +54,19 @@ def test_an_unknown_shipped_name_is_a_clear_error(tmp_path: Path) -> None:
 def test_demo_refuses_another_domain(tmp_path: Path, object_bundle: Path) -> None:
     with pytest.raises(BundleError, match="domain 'babyai'"):
         run_demo(object_bundle, tmp_path / "x.gif", echo=lambda s: None)
+
+
+def test_demo_runs_each_setting_and_reads_it_from_the_bundle(
+    tmp_path: Path, babyai_bundle: Path
+) -> None:
+    from parl.bundle import load_bundle
+    from parl.demo import demo_setting
+
+    lines: list[str] = []
+    run_demo(babyai_bundle, tmp_path / "tc.gif", setting="two-corridors", echo=lines.append)
+    assert "Two-Corridors (longer steps) test task" in lines[0]
+    bundle = load_bundle(babyai_bundle)
+    assert demo_setting("babyai/all-objects-red-key", bundle) == "all-objects-red-key"
+    red_key = {"setting": "all-objects", "options": {"withhold": ["red key"]}}
+    manifest = {**bundle.manifest, "data": {"collection": red_key}}
+    assert demo_setting(babyai_bundle, replace(bundle, manifest=manifest)) == "all-objects-red-key"

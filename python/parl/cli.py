@@ -37,7 +37,7 @@ app.command("parse", help="Parse an instruction into its formula.")(parse_comman
 app.command("vocab", help="Discover the action schema of a dataset or formula file.")(vocab_command)
 app.add_typer(data_app, name="data")
 app.add_typer(eval_app, name="eval")
-app.command("demo", help="Plan a Key-Door test scene in closed loop and write a GIF.")(demo_command)
+app.command("demo", help="Plan a BabyAI test scene in closed loop and write a GIF.")(demo_command)
 app.command("train", help="Train a model from a config under training/.")(train_command)
 app.command("export", help="Export a training checkpoint to a bundle.")(export_command)
 

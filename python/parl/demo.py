@@ -1,18 +1,20 @@
-"""``parl demo``: plan a Key-Door test scene with the packaged bundle and record the episode.
+"""``parl demo``: plan a BabyAI test scene with a shipped model and record the episode.
 
-Generates a Key-Door task of the longer-steps test split (the goal needs at least 5 abstract
-actions), plans with the Rust planner, executes in closed loop with the oracle controller
-(replanning after every abstract action), prints each plan with its scores, and writes a GIF of
-the episode with the current abstract action drawn on each frame.
+Generates a test task of the model's setting (Key-Door by default: its goal needs at least 5
+abstract actions), plans with the Rust planner at the search settings the bundle stores,
+executes in closed loop with the oracle controller (replanning after every abstract action),
+prints each plan with its scores, and writes a GIF of the episode with the current abstract
+action drawn on each frame.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
+from parl.bundle import Bundle, load_bundle
 from parl.eval.tasks import TEST_SEED
 from parl.planning.closed_loop import Episode, Step
 from parl.planning.sources import Proposal
@@ -31,39 +33,59 @@ def _plan_lines(step_no: int, proposal: Proposal) -> list[str]:
     return [head, *rows]
 
 
+def demo_setting(model: str | Path, bundle: Bundle) -> str:
+    """The evaluation setting to demo a model on: a shipped model's own (``babyai/<setting>``),
+    else the one its training data was collected for (the red key withheld: the red-key split)."""
+    from parl.eval.tasks import EVAL_SETTINGS
+
+    name = str(model)
+    if name.startswith("babyai/") and name[len("babyai/") :] in EVAL_SETTINGS:
+        return name[len("babyai/") :]
+    collection = bundle.manifest.get("data", {}).get("collection", {})
+    setting = collection.get("setting", "key-door")
+    withheld = collection.get("options", {}).get("withhold", [])
+    if setting == "all-objects" and withheld:
+        return "all-objects-red-key"
+    return setting if setting in EVAL_SETTINGS else "key-door"
+
+
 def run_demo(
-    bundle: str | Path | None = None,
+    model: str | Path | None = None,
     out: str | Path = "parl-demo.gif",
     seed: int = TEST_SEED,
-    beam_width: int = 8,
-    horizon: int = 8,
-    threshold: float = 0.99,
+    setting: str | None = None,
     tile_size: int = 24,
     echo=print,
+    **overrides: Any,
 ) -> tuple[Episode, Path]:
-    """Run one closed-loop Key-Door episode and write its GIF; returns the episode and path."""
+    """Run one closed-loop episode of ``model`` (a shipped name or a bundle directory; default
+    :data:`DEFAULT_MODEL`) on a test task of ``setting`` and write its GIF; keyword
+    ``overrides`` change single search settings. Returns the episode and the GIF's path."""
+    from dataclasses import replace
+
     import parl
-    from parl.bundle import load_bundle
     from parl.eval.frames import FrameRecorder, write_gif
     from parl.eval.harness import check_bundle
     from parl.eval.tasks import eval_setting
     from parl.models.shipped import DEFAULT_MODEL, resolve_bundle
-    from parl.planner import SearchSettings
     from parl.planning.closed_loop import run_episode
     from parl.planning.sources import BundleSource
 
-    path = resolve_bundle(DEFAULT_MODEL if bundle is None else bundle)
-    check_bundle(load_bundle(path))
-    settings = SearchSettings(beam_width=beam_width, horizon=horizon, accept_threshold=threshold)
-    source = BundleSource(parl.load(path, settings=settings), settings)
-    env = FrameRecorder(eval_setting("key-door").make_env(render_mode="rgb_array"), tile_size)
-    env.caption = ["Key-Door test task", "planning..."]
+    model = DEFAULT_MODEL if model is None else model
+    path = resolve_bundle(model)
+    bundle = load_bundle(path)
+    check_bundle(bundle)
+    column = eval_setting(setting or demo_setting(model, bundle))
+    planner = parl.load(path)
+    source = BundleSource(planner, replace(planner.settings, **overrides))
+    env = FrameRecorder(column.make_env(render_mode="rgb_array"), tile_size)
+    env.caption = [f"{column.title} test task", "planning..."]
     steps: list[Step] = []
 
     def on_step(step: Step, proposal: Proposal) -> None:
         mission = env.unwrapped.mission
         if not steps:
-            echo(f"Key-Door test task (seed {seed}): {mission!r}")
+            echo(f"{column.title} test task (seed {seed}): {mission!r}")
         steps.append(step)
         echo("\n".join(_plan_lines(len(steps), proposal)))
         env.caption = [
@@ -83,13 +105,28 @@ def run_demo(
 
 def demo_command(
     out: Annotated[Path, typer.Option(help="the GIF to write")] = Path("parl-demo.gif"),
-    bundle: Annotated[
-        Path | None, typer.Option(help="a BabyAI bundle (default: the packaged Key-Door one)")
+    model: Annotated[
+        str,
+        typer.Option(
+            "--model",
+            "--bundle",
+            help="a shipped model (babyai/key-door, babyai/all-objects, babyai/two-corridors,"
+            " babyai/all-objects-red-key) or a BabyAI bundle directory",
+        ),
+    ] = "babyai/key-door",
+    setting: Annotated[
+        str | None, typer.Option(help="the test setting (default: the model's own)")
     ] = None,
     seed: Annotated[int, typer.Option(help="the test task's seed")] = TEST_SEED,
-    beam: Annotated[int, typer.Option(help="beam width")] = 8,
-    horizon: Annotated[int, typer.Option(help="most abstract actions per plan")] = 8,
-    threshold: Annotated[float, typer.Option(help="accept threshold")] = 0.99,
+    beam: Annotated[int | None, typer.Option(help="beam width (default: stored)")] = None,
+    threshold: Annotated[
+        float | None, typer.Option(help="accept threshold (default: stored)")
+    ] = None,
 ) -> None:
-    """Plan a Key-Door test scene in closed loop, print the plans, write a GIF of the episode."""
-    run_demo(bundle, out, seed, beam, horizon, threshold, echo=typer.echo)
+    """Plan a BabyAI test scene in closed loop, print the plans, write a GIF of the episode."""
+    overrides: dict[str, Any] = {}
+    if beam is not None:
+        overrides["beam_width"] = beam
+    if threshold is not None:
+        overrides["accept_threshold"] = threshold
+    run_demo(model, out, seed, setting, echo=typer.echo, **overrides)
