@@ -153,6 +153,8 @@ def test_export_and_cli(tiny_dataset, tmp_path):
     assert manifest["domain"] == "babyai"
     assert len(manifest["data"]["hash"]) == 64
     assert manifest["training"]["config"]["name"] == "tiny"
+    assert manifest["supervision"]["levels"] == ["a", "b", "c"]  # tiny uses reach targets
+    assert manifest["supervision"]["privileged"] is True
     assert max(manifest["parity"]["max_abs_diff"].values()) < 1e-4
     from parl.envs.babyai import goal_action, make
 

@@ -17,6 +17,7 @@ import torch
 from parl.actions import ActionSchema
 from parl.bundle import graph_io, load_bundle, write_manifest
 from parl.errors import BundleError
+from parl.supervision import declare
 
 
 def _export(module: torch.nn.Module, args: tuple, path: Path, inputs: list[str], output: str):
@@ -102,6 +103,8 @@ def export_bundle(
         "training": training,
         "data": data,
     }
+    if training and "config" in training:
+        fields["supervision"] = declare(training["config"])
     write_manifest(directory, **fields)  # without parity yet, so the graphs can be opened
     from parl.planning.onnx_model import OnnxModel
 
