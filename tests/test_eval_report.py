@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from parl.cli import app
 from parl.eval.harness import evaluate_setting
-from parl.eval.report import load_results, write_setting, write_summary
+from parl.eval.report import load_results, read_setting, write_setting, write_summary
 from parl.planning.sources import OracleSource
 
 runner = CliRunner()
@@ -92,7 +92,7 @@ def test_eval_run_cli_oracle_and_bundle(tmp_path: Path, babyai_bundle: Path) -> 
         ],
     )
     assert res.exit_code == 0, res.output
-    data = json.loads((tmp_path / "success-all-objects-red-key.json").read_text())
+    data = read_setting(tmp_path / "success-all-objects-red-key.json.gz")
     assert data["search"]["beam_width"] == 4 and data["search"]["horizon"] == 3
     assert data["search"]["transition_batch"] == 3
     assert data["summary"]["reference_compared"] == data["summary"]["reference_identical"]
@@ -143,7 +143,7 @@ def test_results_go_under_runs_unless_out_says(tmp_path: Path, monkeypatch) -> N
         app, ["eval", "run", "--oracle", "-s", "key-door", "--tasks", "1", "--no-progress"]
     )
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "runs" / "eval" / "success-key-door.json").is_file()
+    assert (tmp_path / "runs" / "eval" / "success-key-door.json.gz").is_file()
     assert not (tmp_path / "results").exists()
     res = runner.invoke(app, ["eval", "report"])
     assert res.exit_code == 0 and "runs/eval/results.md" in res.output
@@ -156,8 +156,8 @@ def test_open_loop_has_its_own_file_and_table(tmp_path: Path) -> None:
         res = runner.invoke(app, [*base, *extra, "--no-progress"])
         assert res.exit_code == 0, res.output
     assert "all-objects (open loop): success 1.000" in res.output
-    closed = json.loads((tmp_path / "success-all-objects.json").read_text())
-    opened = json.loads((tmp_path / "open-loop-all-objects.json").read_text())
+    closed = read_setting(tmp_path / "success-all-objects.json.gz")
+    opened = read_setting(tmp_path / "open-loop-all-objects.json.gz")
     assert (closed["mode"], opened["mode"]) == ("closed loop", "open loop")
     assert opened["summary"]["planning_steps"] == 2 < closed["summary"]["planning_steps"]
     summary = json.loads((tmp_path / "summary.json").read_text())

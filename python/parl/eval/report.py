@@ -1,7 +1,8 @@
 """Results files: one JSON per evaluated setting and mode, plus a Markdown summary and a chart.
 
-A results directory accumulates ``success-<setting>.json`` (closed loop, every episode),
-``open-loop-<setting>.json`` (without replanning) and ``f1-<name>.json`` files;
+A results directory accumulates ``success-<setting>.json.gz`` (closed loop, every episode,
+gzipped: 500 episodes' traces are megabytes of repetitive JSON), ``open-loop-<setting>.json.gz``
+(without replanning) and ``f1-<name>.json`` files;
 :func:`write_summary` rebuilds ``summary.json``, ``results.md`` and ``success.png`` (ours against
 the paper's Table 1, with 95% Wilson intervals) from whatever is there, so settings evaluated with
 different bundles, at different times, end up in one table. Summaries are recomputed from the
@@ -10,6 +11,7 @@ stored episodes, so every table has the same columns whichever version wrote the
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 from pathlib import Path
@@ -34,20 +36,35 @@ def _write(path: Path, text: str) -> Path:
 
 
 def write_setting(result: SettingResult, out_dir: str | Path) -> Path:
-    """Write ``success-<setting>.json`` (open loop: ``open-loop-<setting>.json``) with every
-    episode; returns its path."""
+    """Write ``success-<setting>.json.gz`` (open loop: ``open-loop-<setting>.json.gz``) with every
+    episode, atomically (gzip without a timestamp: the same results give the same bytes);
+    returns its path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    name = f"{PREFIX[MODES[result.replan]]}-{result.setting.name}.json"
-    return _write(out / name, json.dumps(result.to_json(), indent=1))
+    path = out / f"{PREFIX[MODES[result.replan]]}-{result.setting.name}.json.gz"
+    data = gzip.compress(json.dumps(result.to_json()).encode(), mtime=0)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+    return path
+
+
+def read_setting(path: str | Path) -> dict[str, Any]:
+    """One results file, gzipped (``.json.gz``) or plain (``.json``, older runs)."""
+    path = Path(path)
+    raw = path.read_bytes()
+    return json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
 
 
 def load_results(out_dir: str | Path, mode: str = MODES[True]) -> list[dict[str, Any]]:
     """The results of one mode in ``out_dir``, in Table 1's order, summaries recomputed."""
     order = list(EVAL_SETTINGS)
     found = []
-    for path in Path(out_dir).glob(f"{PREFIX[mode]}-*.json"):
-        r = json.loads(path.read_text())
+    paths = sorted(Path(out_dir).glob(f"{PREFIX[mode]}-*.json*"))
+    for path in paths:
+        if path.suffix == ".json" and path.with_name(path.name + ".gz") in paths:
+            continue  # the gzipped file is the newer one
+        r = read_setting(path)
         spec = EVAL_SETTINGS.get(r["setting"])
         paper = r["summary"].get("paper")
         if spec is not None:
