@@ -8,11 +8,14 @@ import shutil
 import numpy as np
 import pytest
 import torch
+from typer.testing import CliRunner
 
 import parl
 from parl import BundleError, InputError, ModelError, SchemaError, UnknownWordError
 from parl.bundle import load_bundle
+from parl.cli import app
 from parl.models.export import _export
+from parl.planning.onnx_model import OnnxModel
 
 
 @pytest.fixture
@@ -101,7 +104,7 @@ def test_corrupt_onnx_file(grid_copy) -> None:
     with pytest.raises(BundleError, match="feasibility.onnx"):
         parl.load(grid_copy)
     with pytest.raises(BundleError, match="feasibility.onnx"):
-        load_bundle(grid_copy)
+        OnnxModel(load_bundle(grid_copy))
 
 
 def edit_manifest(path, **changes) -> None:
@@ -115,7 +118,9 @@ def test_manifest_that_disagrees_with_its_graphs(grid_copy) -> None:
     with pytest.raises(BundleError, match="latent"):
         parl.load(grid_copy)  # the Rust core's check
     with pytest.raises(BundleError, match="latent"):
-        load_bundle(grid_copy)  # the Python check
+        OnnxModel(load_bundle(grid_copy))  # the Python side's check, when the graphs open
+    res = CliRunner().invoke(app, ["bundle", str(grid_copy)])
+    assert res.exit_code == 2 and "latent" in res.output
     edit_manifest(grid_copy, latent_shape=[16, 7, 7], observation_shape=[13, 13, 3])
     with pytest.raises(BundleError, match="observation"):
         parl.load(grid_copy)

@@ -4,8 +4,8 @@ The manifest (format ``parl-bundle/1``) holds the domain, the action schema, the
 latent shapes, the graphs' input and output names, the training config, data hashes, the
 export's parity figures, and (optional) ``search``, the search settings chosen on validation
 tasks, and ``supervision``, the training signals the model saw (DESIGN.md, "Supervision").
-:func:`load_bundle` validates all of it against the ONNX files and fails with a message naming
-the problem.
+:func:`load_bundle` validates the manifest and fails with a message naming the problem; the
+graphs' signatures are checked against it when they are opened.
 """
 
 from __future__ import annotations
@@ -109,10 +109,13 @@ def _require(manifest: dict[str, Any], key: str, path: Path) -> Any:
     return manifest[key]
 
 
-def load_bundle(directory: str | Path, check_graphs: bool = True) -> Bundle:
-    """Read and validate a bundle; with ``check_graphs``, also open each ONNX file and compare
-    its signature with the manifest."""
-    directory = Path(directory)
+def load_bundle(directory: str | Path) -> Bundle:
+    """Read and validate a bundle's manifest and check that its graph files exist; ``directory``
+    may be a shipped model's name. The graphs' signatures are checked when they are opened
+    (:class:`parl.planning.onnx_model.OnnxModel`, the Rust planner)."""
+    from parl.models.shipped import resolve_bundle
+
+    directory = resolve_bundle(directory)
     if not directory.is_dir():
         raise BundleError(f"no bundle directory at {directory}")
     path = directory / "manifest.json"
@@ -155,8 +158,4 @@ def load_bundle(directory: str | Path, check_graphs: bool = True) -> Bundle:
         num_objects=num_objects,
         manifest=manifest,
     )
-    if check_graphs:
-        from parl.planning.onnx_model import OnnxModel
-
-        OnnxModel(bundle)  # opening validates every signature
     return bundle

@@ -58,9 +58,11 @@ def bundle_command(
     from parl.bundle import load_bundle, update_manifest
     from parl.models.shipped import resolve_bundle
     from parl.planner import read_search, stored_search
+    from parl.planning.onnx_model import OnnxModel
 
     path = resolve_bundle(model)
     b = load_bundle(path)
+    OnnxModel(b)  # opening the graphs checks their signatures against the manifest
     if store_search:
         search = {**b.manifest.get("search", {}), **_assignments(store_search)}
         read_search(search)  # refused before anything is written

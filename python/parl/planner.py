@@ -184,7 +184,7 @@ class Planner:
         from parl.models.shipped import resolve_bundle
 
         path = resolve_bundle(path)
-        self.bundle: Bundle = load_bundle(path, check_graphs=False)
+        self.bundle: Bundle = load_bundle(path)
         stored, stored_threads = stored_search(self.bundle)
         self.threads = stored_threads if threads is None else check_threads(threads)
         if settings is not None and not isinstance(settings, SearchSettings):

@@ -108,7 +108,7 @@ def export_bundle(
     write_manifest(directory, **fields)  # without parity yet, so the graphs can be opened
     from parl.planning.onnx_model import OnnxModel
 
-    model = OnnxModel(load_bundle(directory, check_graphs=False))
+    model = OnnxModel(load_bundle(directory))
     m = None if masks is None else masks.numpy()
     lat_onnx = model.encode(obs.numpy(), m)
     diffs = {

@@ -27,15 +27,15 @@ def shipped_models() -> list[str]:
 def resolve_bundle(model: str | Path) -> Path:
     """The bundle directory of a shipped model's name, or ``model`` itself as a path.
 
-    A string naming a shipped model wins over a directory of the same relative name (write
-    ``./babyai/key-door`` for that). A ``domain/setting`` string that is neither is a
+    A string naming a shipped model wins over a directory of the same relative name (pass a
+    ``Path`` or write ``./babyai/key-door`` for that). A ``domain/setting`` that is neither is a
     :class:`BundleError` listing the shipped names.
     """
-    if isinstance(model, str) and model in shipped_models():
-        return SHIPPED_DIR / model
-    path = Path(model)
-    if isinstance(model, str) and not path.exists() and model.count("/") == 1:
-        domain = model.split("/")[0]
+    name, path = str(model), Path(model)
+    if name in shipped_models() and (isinstance(model, str) or not path.exists()):
+        return SHIPPED_DIR / name
+    if not path.exists() and name.count("/") == 1 and not path.is_absolute():
+        domain = name.split("/")[0]
         if (SHIPPED_DIR / domain).is_dir():
             raise BundleError(
                 f"no shipped model {model!r}; shipped: {', '.join(shipped_models())}"
