@@ -34,6 +34,7 @@ def stored_bundle(grid_bundle, tmp_path) -> Path:
 def test_every_shipped_model_loads_by_name_with_its_stored_settings() -> None:
     names = shipped_models()
     assert DEFAULT_MODEL in names
+    assert {f"babyai/{s}" for s in ("key-door", "all-objects", "two-corridors")} <= set(names)
     for name in names:
         planner = parl.load(name)
         manifest = planner.bundle.manifest
@@ -42,6 +43,7 @@ def test_every_shipped_model_loads_by_name_with_its_stored_settings() -> None:
         assert planner.threads == stored.pop("threads", 1)
         assert planner.settings == SearchSettings(**stored)
         assert manifest["supervision"]["label"].startswith("(a)")
+        assert not manifest["supervision"]["privileged"], f"{name} is trained on privileged targets"
 
 
 def test_planner_uses_the_stored_settings_unless_told(stored_bundle) -> None:
