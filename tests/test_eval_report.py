@@ -92,7 +92,7 @@ def test_eval_run_cli_oracle_and_bundle(tmp_path: Path, babyai_bundle: Path) -> 
         ],
     )
     assert res.exit_code == 0, res.output
-    data = read_setting(tmp_path / "success-all-objects-red-key.json.gz")
+    data = read_setting(tmp_path / "success-all-objects-red-key.json.xz")
     assert data["search"]["beam_width"] == 4 and data["search"]["horizon"] == 3
     assert data["search"]["transition_batch"] == 3
     assert data["summary"]["reference_compared"] == data["summary"]["reference_identical"]
@@ -143,7 +143,7 @@ def test_results_go_under_runs_unless_out_says(tmp_path: Path, monkeypatch) -> N
         app, ["eval", "run", "--oracle", "-s", "key-door", "--tasks", "1", "--no-progress"]
     )
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "runs" / "eval" / "success-key-door.json.gz").is_file()
+    assert (tmp_path / "runs" / "eval" / "success-key-door.json.xz").is_file()
     assert not (tmp_path / "results").exists()
     res = runner.invoke(app, ["eval", "report"])
     assert res.exit_code == 0 and "runs/eval/results.md" in res.output
@@ -156,8 +156,8 @@ def test_open_loop_has_its_own_file_and_table(tmp_path: Path) -> None:
         res = runner.invoke(app, [*base, *extra, "--no-progress"])
         assert res.exit_code == 0, res.output
     assert "all-objects (open loop): success 1.000" in res.output
-    closed = read_setting(tmp_path / "success-all-objects.json.gz")
-    opened = read_setting(tmp_path / "open-loop-all-objects.json.gz")
+    closed = read_setting(tmp_path / "success-all-objects.json.xz")
+    opened = read_setting(tmp_path / "open-loop-all-objects.json.xz")
     assert (closed["mode"], opened["mode"]) == ("closed loop", "open loop")
     assert opened["summary"]["planning_steps"] == 2 < closed["summary"]["planning_steps"]
     summary = json.loads((tmp_path / "summary.json").read_text())

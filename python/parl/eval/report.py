@@ -1,8 +1,8 @@
 """Results files: one JSON per evaluated setting and mode, plus a Markdown summary and a chart.
 
-A results directory accumulates ``success-<setting>.json.gz`` (closed loop, every episode,
-gzipped: 500 episodes' traces are megabytes of repetitive JSON), ``open-loop-<setting>.json.gz``
-(without replanning) and ``f1-<name>.json`` files;
+A results directory accumulates ``success-<setting>.json.xz`` (closed loop, every episode,
+xz-compressed: 500 episodes' traces are megabytes of repetitive JSON),
+``open-loop-<setting>.json.xz`` (without replanning) and ``f1-<name>.json`` files;
 :func:`write_summary` rebuilds ``summary.json``, ``results.md`` and ``success.png`` (ours against
 the paper's Table 1, with 95% Wilson intervals) from whatever is there, so settings evaluated with
 different bundles, at different times, end up in one table. Summaries are recomputed from the
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import lzma
 import os
 from pathlib import Path
 from typing import Any
@@ -36,13 +37,12 @@ def _write(path: Path, text: str) -> Path:
 
 
 def write_setting(result: SettingResult, out_dir: str | Path) -> Path:
-    """Write ``success-<setting>.json.gz`` (open loop: ``open-loop-<setting>.json.gz``) with every
-    episode, atomically (gzip without a timestamp: the same results give the same bytes);
-    returns its path."""
+    """Write ``success-<setting>.json.xz`` (open loop: ``open-loop-<setting>.json.xz``) with every
+    episode, atomically (the same results give the same bytes); returns its path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{PREFIX[MODES[result.replan]]}-{result.setting.name}.json.gz"
-    data = gzip.compress(json.dumps(result.to_json()).encode(), mtime=0)
+    path = out / f"{PREFIX[MODES[result.replan]]}-{result.setting.name}.json.xz"
+    data = lzma.compress(json.dumps(result.to_json()).encode(), preset=9 | lzma.PRESET_EXTREME)
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_bytes(data)
     os.replace(tmp, path)
@@ -50,10 +50,11 @@ def write_setting(result: SettingResult, out_dir: str | Path) -> Path:
 
 
 def read_setting(path: str | Path) -> dict[str, Any]:
-    """One results file, gzipped (``.json.gz``) or plain (``.json``, older runs)."""
+    """One results file: ``.json.xz``, or ``.json.gz`` / plain ``.json`` of older runs."""
     path = Path(path)
     raw = path.read_bytes()
-    return json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
+    unpack = {".xz": lzma.decompress, ".gz": gzip.decompress}.get(path.suffix)
+    return json.loads(unpack(raw) if unpack else raw)
 
 
 def load_results(out_dir: str | Path, mode: str = MODES[True]) -> list[dict[str, Any]]:
@@ -62,8 +63,10 @@ def load_results(out_dir: str | Path, mode: str = MODES[True]) -> list[dict[str,
     found = []
     paths = sorted(Path(out_dir).glob(f"{PREFIX[mode]}-*.json*"))
     for path in paths:
-        if path.suffix == ".json" and path.with_name(path.name + ".gz") in paths:
-            continue  # the gzipped file is the newer one
+        stem = path.name.split(".json")[0]
+        newer = [p for p in paths if p.name.split(".json")[0] == stem and p.name > path.name]
+        if path.suffix != ".xz" and newer:
+            continue  # an older format of a file written again (.json < .json.gz < .json.xz)
         r = read_setting(path)
         spec = EVAL_SETTINGS.get(r["setting"])
         paper = r["summary"].get("paper")
