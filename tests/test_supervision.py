@@ -26,5 +26,9 @@ def test_headline_recipes_are_unprivileged_and_ablations_are_labelled() -> None:
     assert headline and ablations
     for path in headline:
         assert not declare(TrainConfig.load(path).to_json())["privileged"], path.name
-    for path in ablations:
-        assert declare(TrainConfig.load(path).to_json())["privileged"], path.name
+    for path in ablations:  # named for what they take away or add
+        levels = declare(TrainConfig.load(path).to_json())["levels"]
+        if path.stem.endswith("-reach-targets"):
+            assert levels == ["a", "b", "c"], path.name
+        else:
+            assert path.stem.endswith("-demonstrations-only") and levels == ["a"], path.name
