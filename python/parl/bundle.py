@@ -88,10 +88,10 @@ def write_manifest(
 
 
 def update_manifest(directory: str | Path, **entries: Any) -> Path:
-    """Set top-level manifest fields (``search``, ``supervision``) of a bundle, atomically."""
-    directory = Path(directory)
+    """Set top-level manifest fields (``search``, ``supervision``) of a bundle (a directory or a
+    shipped model's name), atomically."""
     bundle = load_bundle(directory)
-    return _write_json(directory / "manifest.json", {**bundle.manifest, **entries})
+    return _write_json(bundle.path / "manifest.json", {**bundle.manifest, **entries})
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> Path:

@@ -56,18 +56,16 @@ def bundle_command(
 ) -> None:
     """Validate a model bundle and print its summary (shapes, search settings, supervision)."""
     from parl.bundle import load_bundle, update_manifest
-    from parl.models.shipped import resolve_bundle
     from parl.planner import read_search, stored_search
     from parl.planning.onnx_model import OnnxModel
 
-    path = resolve_bundle(model)
-    b = load_bundle(path)
+    b = load_bundle(model)
     OnnxModel(b)  # opening the graphs checks their signatures against the manifest
     if store_search:
         search = {**b.manifest.get("search", {}), **_assignments(store_search)}
         read_search(search)  # refused before anything is written
-        update_manifest(path, search=search)
-        b = load_bundle(path)
+        update_manifest(b.path, search=search)
+        b = load_bundle(b.path)
     settings, threads = stored_search(b)
     print(f"{b.path}: {b.domain} bundle, format {b.manifest['format']}")
     print(f"  observation {list(b.observation_shape)}, latent {list(b.latent_shape)}")

@@ -29,9 +29,10 @@ PREFIX = {"closed loop": "success", "open loop": "open-loop"}
 """Results file name prefix by mode."""
 
 
-def _write(path: Path, text: str) -> Path:
+def _write(path: Path, data: str | bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (a temporary file, then a rename)."""
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
+    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
     os.replace(tmp, path)
     return path
 
@@ -43,10 +44,7 @@ def write_setting(result: SettingResult, out_dir: str | Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{PREFIX[MODES[result.replan]]}-{result.setting.name}.json.xz"
     data = lzma.compress(json.dumps(result.to_json()).encode(), preset=9 | lzma.PRESET_EXTREME)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-    return path
+    return _write(path, data)
 
 
 def read_setting(path: str | Path) -> dict[str, Any]:
