@@ -15,6 +15,7 @@ class _Settings(TypedDict):
     accept_threshold: float
     exhaustive: bool
     dedupe: bool
+    prune: bool
 
 def init_runtime(library: str) -> None:
     """Load ONNX Runtime from an absolute path to ``libonnxruntime.so*`` (once per process)."""

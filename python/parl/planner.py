@@ -38,6 +38,8 @@ class SearchSettings:
     """Expand to the horizon even when deeper search cannot change the result."""
     dedupe: bool = False
     """Drop beam nodes whose feasibility signature was already reached at least as well."""
+    prune: bool = True
+    """Drop children that cannot beat the best finished plan (exact; off only to measure it)."""
 
     def __post_init__(self) -> None:
         for name in ("beam_width", "horizon", "max_batch", "transition_batch"):
@@ -49,7 +51,7 @@ class SearchSettings:
         t = self.accept_threshold
         if isinstance(t, bool) or not isinstance(t, (int, float, np.floating)) or not 0 <= t <= 1:
             raise InputError(f"search setting accept_threshold must be in [0, 1], got {t!r}")
-        for name in ("exhaustive", "dedupe"):
+        for name in ("exhaustive", "dedupe", "prune"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InputError(
                     f"search setting {name} must be true or false, got {getattr(self, name)!r}"
@@ -74,6 +76,7 @@ class SearchSettings:
             "accept_threshold": float(self.accept_threshold),
             "exhaustive": bool(self.exhaustive),
             "dedupe": bool(self.dedupe),
+            "prune": bool(self.prune),
         }
 
 

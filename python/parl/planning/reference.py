@@ -7,11 +7,12 @@ candidate (if its score is above 0); the ``beam_width`` best unfinished children
 score, then pair order (parent's beam position, action index). The result: among finished plans
 scoring at least ``accept_threshold`` the shortest (then highest score), otherwise the highest
 score (then shortest); ties go to the first found. Unless ``exhaustive``, the search stops once no
-deeper plan can change that result. With ``dedupe``, a beam node whose feasibility signature (the
-scored actions above 0.5) was already reached at a score at least as high, by an earlier node in
-beam order or at a shallower depth, is dropped before its children and goal candidates are made.
-Feasibilities within :data:`ROUNDING` outside [0, 1] are clamped; NaN or anything further is an
-error.
+deeper plan can change that result, and drops the surviving children that score at most the best
+finished plan (exact pruning, unless ``prune`` is off: none of their descendants can win). With
+``dedupe``, a beam node whose feasibility signature (the scored actions above 0.5) was already
+reached at a score at least as high, by an earlier node in beam order or at a shallower depth, is
+dropped before its children and goal candidates are made. Feasibilities within :data:`ROUNDING`
+outside [0, 1] are clamped; NaN or anything further is an error.
 """
 
 from __future__ import annotations
@@ -86,6 +87,7 @@ def reference_plan(
     accept_threshold: float = 0.5,
     exhaustive: bool = False,
     dedupe: bool = False,
+    prune: bool = True,
 ) -> ReferenceResult:
     """Plan from one root latent; ``goal[i]`` says whether action ``i`` satisfies the goal."""
     num_actions = len(token_table)
@@ -123,9 +125,10 @@ def reference_plan(
         children.sort(key=lambda c: (-c[0], c[1]))
         children = children[:beam_width]
         accepted = any(s >= accept_threshold for s, _, _ in finished)
-        best = max([s for s, _, _ in finished], default=np.float32(0.0))
-        hopeless = not children or children[0][0] <= best
-        if last or not children or (not exhaustive and (accepted or hopeless)):
+        if prune and not exhaustive:  # exact pruning: no descendant of these can beat the best plan
+            best = max([s for s, _, _ in finished], default=np.float32(0.0))
+            children = [c for c in children if c[0] > best]
+        if last or not children or (not exhaustive and accepted):
             break
         beam = [(s, acts, scs, nexts[p]) for s, p, acts, scs in children]
     if not finished:

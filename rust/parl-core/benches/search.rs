@@ -20,6 +20,7 @@ fn config() -> SearchConfig {
         accept_threshold: 0.5,
         exhaustive: true,
         dedupe: false,
+        prune: true,
     }
 }
 

@@ -9,6 +9,8 @@
 //! highest score), otherwise the highest score (then the shortest). A sequence scoring 0 holds a
 //! certainly infeasible step and is no plan. Many roots can be searched together so that their
 //! model calls share batches.
+//! With `prune` (and unless `exhaustive`), children scoring at most the best finished plan so far are dropped before
+//! they are rolled forward: no descendant of theirs can win, so plans are unchanged.
 //! With `dedupe`, beam nodes whose feasibility signature repeats one already reached at least as
 //! well are merged away. Feasibilities within `ROUNDING` outside [0, 1] are clamped; NaN or
 //! anything further is a model error.
@@ -43,6 +45,9 @@ pub struct SearchConfig {
     /// before its children are made. Many orders of feasible but irrelevant actions lead to the
     /// same abstract state; without merging they fill the beam.
     pub dedupe: bool,
+    /// Drop children that score at most the best finished plan before they are rolled forward
+    /// (exact: plans are unchanged; off only to measure what it saves).
+    pub prune: bool,
 }
 
 impl Default for SearchConfig {
@@ -55,6 +60,7 @@ impl Default for SearchConfig {
             accept_threshold: 0.5,
             exhaustive: false,
             dedupe: false,
+            prune: true,
         }
     }
 }
@@ -110,6 +116,8 @@ pub struct Stats {
     pub depth: usize,
     /// Beam nodes dropped as duplicates of an abstract state already reached (with `dedupe`).
     pub duplicates: u64,
+    /// Children dropped because they score at most the best finished plan (unless `exhaustive`).
+    pub pruned: u64,
     /// Seconds inside model calls (this root's share of shared batches).
     pub model_seconds: f64,
     /// Wall seconds of the call that made the plan.
@@ -415,16 +423,19 @@ pub fn plan_batch(
                 .finished
                 .iter()
                 .any(|&id| s.nodes[id as usize].score >= config.accept_threshold);
-            let best = s
-                .finished
-                .iter()
-                .map(|&id| s.nodes[id as usize].score)
-                .fold(0.0, f32::max);
-            let hopeless = open.first().is_none_or(|&(top, _)| top <= best);
-            if depth == config.horizon
-                || open.is_empty()
-                || (!config.exhaustive && (accepted || hopeless))
-            {
+            if config.prune && !config.exhaustive {
+                // Exact pruning: a child scoring at most the best finished plan has no
+                // descendant that can beat it (scores only fall, and a tie goes to the shorter).
+                let best = s
+                    .finished
+                    .iter()
+                    .map(|&id| s.nodes[id as usize].score)
+                    .fold(0.0, f32::max);
+                let keep = open.partition_point(|&(score, _)| score > best);
+                s.stats.pruned += (open.len() - keep) as u64;
+                open.truncate(keep);
+            }
+            if depth == config.horizon || open.is_empty() || (!config.exhaustive && accepted) {
                 s.done = true;
                 continue;
             }

@@ -201,6 +201,7 @@ fn zero_cost_queries(
 
 #[test]
 fn early_stopping_and_exhaustive_search_agree() {
+    let mut pruned = 0;
     for schema in [babyai_schema(), kitchen_schema()] {
         let model = ZeroCost { latent_len: 8 };
         let (latents, goals) = zero_cost_queries(20, 8, schema.num_actions());
@@ -220,13 +221,25 @@ fn early_stopping_and_exhaustive_search_agree() {
                     exhaustive: true,
                     ..base.clone()
                 };
+                let unpruned = SearchConfig {
+                    prune: false,
+                    ..base.clone()
+                };
                 let a = plan(&model, schema.token_table(), &base, q).unwrap();
                 let b = plan(&model, schema.token_table(), &full, q).unwrap();
+                let c = plan(&model, schema.token_table(), &unpruned, q).unwrap();
                 assert_eq!((&a.actions, &a.scores), (&b.actions, &b.scores));
+                assert_eq!((&a.actions, &a.scores), (&c.actions, &c.scores));
+                assert!(a.stats.transitions <= c.stats.transitions);
+                assert_eq!(c.stats.pruned, 0);
                 assert!(a.stats.evaluations <= b.stats.evaluations);
+                assert!(a.stats.transitions <= b.stats.transitions);
+                assert_eq!(b.stats.pruned, 0, "an exhaustive search prunes nothing");
+                pruned += a.stats.pruned;
             }
         }
     }
+    assert!(pruned > 0, "pruning never applied");
 }
 
 #[test]

@@ -66,6 +66,7 @@ struct Settings {
     accept_threshold: f32,
     exhaustive: bool,
     dedupe: bool,
+    prune: bool,
 }
 
 impl From<Settings> for SearchConfig {
@@ -78,6 +79,7 @@ impl From<Settings> for SearchConfig {
             accept_threshold: s.accept_threshold,
             exhaustive: s.exhaustive,
             dedupe: s.dedupe,
+            prune: s.prune,
         }
     }
 }
@@ -103,6 +105,7 @@ fn plan_dict<'py>(
     s.set_item("transitions", plan.stats.transitions)?;
     s.set_item("depth", plan.stats.depth)?;
     s.set_item("duplicates", plan.stats.duplicates)?;
+    s.set_item("pruned", plan.stats.pruned)?;
     s.set_item("model_seconds", plan.stats.model_seconds + encode_seconds)?;
     s.set_item("encode_seconds", encode_seconds)?;
     s.set_item("total_seconds", plan.stats.total_seconds + encode_seconds)?;
