@@ -125,7 +125,7 @@ def test_manifest_that_disagrees_with_its_graphs(grid_copy) -> None:
     with pytest.raises(BundleError, match="observation"):
         parl.load(grid_copy)
     edit_manifest(grid_copy, observation_shape=[13, 13, 4], format="parl-bundle/0")
-    with pytest.raises(BundleError, match="parl-bundle/1"):
+    with pytest.raises(BundleError, match="parl-bundle/1.*parl-bundle/2"):
         parl.load(grid_copy)
 
 
@@ -142,6 +142,16 @@ def test_model_returning_nan(grid_copy) -> None:
         (lat, act),
         grid_copy / "feasibility.onnx",
         ["latent", "action"],
+        "feasibility",
+    )
+    from parl.models.export import AllActions
+
+    table = parl.load(grid_copy).schema.token_table
+    _export(
+        AllActions(NanFeasibility(), table),
+        (lat,),
+        grid_copy / "feasibility_all.onnx",
+        ["latent"],
         "feasibility",
     )
     planner = parl.load(grid_copy)
@@ -161,7 +171,7 @@ def test_export_fails_on_non_finite_outputs(tmp_path) -> None:
     model = GridModel(GridModelConfig(channels=8, encoder_dilations=(1, 2), flood_steps=4)).eval()
     env = make("key-door")
     observations = np.stack([env.reset(seed=s)[0] for s in range(4)]).astype(np.float32)
-    with pytest.raises(BundleError, match="feasibility graph gave non-finite outputs"):
+    with pytest.raises(BundleError, match="the feasibility, feasibility_all graph gave non-finite"):
         export_bundle(
             tmp_path / "b",
             encoder=model.encoder,

@@ -86,6 +86,9 @@ def test_scoring_many_actions_at_once_equals_scoring_each(keys, conjunctive, gat
     assert many.shape == (3, len(SCHEMA.actions))
     torch.testing.assert_close(many, each, rtol=0, atol=1e-5)
     assert float(many.std()) > 0  # different actions get different scores
+    # the all-actions graph's logits: the same, with the action side shared by all states
+    every = model.feasibility.all_logits(z, actions[0])
+    torch.testing.assert_close(every, each, rtol=0, atol=1e-5)
 
 
 def test_encoder_is_local_and_sees_the_whole_grid():
@@ -161,6 +164,10 @@ def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys, conjunctive
         assert np.abs(lat - z.numpy()).max() < 1e-4
         assert np.abs(onnx.feasibility(lat, a, None) - f).max() < 1e-4
         assert np.abs(onnx.transition(lat, a, None) - t).max() < 1e-4
+        with torch.no_grad():
+            every = model.feasibility.all_actions(z, torch.as_tensor(table)).numpy()
+        assert np.abs(onnx.feasibility_all(lat, None) - every).max() < 1e-4
+    assert manifest["format"] == "parl-bundle/2" and "feasibility_all" in manifest["graphs"]
     env = make("key-door")
     obs0, _ = env.reset(seed=5)
     plan = parl.load(out).plan(obs0, env.unwrapped.mission)

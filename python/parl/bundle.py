@@ -1,6 +1,9 @@
 """A trained model on disk: ``manifest.json`` plus the encoder, feasibility and transition graphs.
 
-The manifest (format ``parl-bundle/1``) holds the domain, the action schema, the observation and
+Format ``parl-bundle/2`` adds a fourth graph, ``feasibility_all``: the feasibility of every action
+of the schema for each latent in one call, the action side computed at export (the planner
+scores all actions of a beam node at once); ``parl-bundle/1`` bundles, without it, still load.
+The manifest holds the domain, the action schema, the observation and
 latent shapes, the graphs' input and output names, the training config, data hashes, the
 export's parity figures, and (optional) ``search``, the search settings chosen on validation
 tasks, and ``supervision``, the training signals the model saw (DESIGN.md, "Supervision").
@@ -20,8 +23,12 @@ from typing import Any
 from parl.actions import ActionSchema
 from parl.errors import BundleError
 
-FORMAT = "parl-bundle/1"
+FORMAT = "parl-bundle/2"
+#: Formats this version reads (1: without the all-actions feasibility graph).
+FORMATS = ("parl-bundle/1", FORMAT)
 GRAPHS = ("encoder", "feasibility", "transition")
+#: Graphs a bundle may have besides :data:`GRAPHS` (format 2).
+OPTIONAL_GRAPHS = ("feasibility_all",)
 
 
 def graph_io(num_objects: int | None) -> dict[str, dict[str, list[str]]]:
@@ -31,6 +38,7 @@ def graph_io(num_objects: int | None) -> dict[str, dict[str, list[str]]]:
         "encoder": {"inputs": ["observation", *mask], "outputs": ["latent"]},
         "feasibility": {"inputs": ["latent", *mask, "action"], "outputs": ["feasibility"]},
         "transition": {"inputs": ["latent", *mask, "action"], "outputs": ["next_latent"]},
+        "feasibility_all": {"inputs": ["latent", *mask], "outputs": ["feasibility"]},
     }
 
 
@@ -49,6 +57,11 @@ class Bundle:
     def graph_path(self, name: str) -> Path:
         return self.path / self.manifest["graphs"][name]["file"]
 
+    @property
+    def has_all_actions(self) -> bool:
+        """Whether the bundle has the all-actions feasibility graph (format 2)."""
+        return "feasibility_all" in self.manifest["graphs"]
+
 
 def write_manifest(
     directory: str | Path,
@@ -63,19 +76,22 @@ def write_manifest(
     parity: dict[str, Any] | None = None,
     search: dict[str, Any] | None = None,
     supervision: dict[str, Any] | None = None,
+    all_actions: bool = True,
 ) -> Path:
-    """Write ``manifest.json`` atomically beside the three ``.onnx`` files."""
+    """Write ``manifest.json`` atomically beside the ``.onnx`` files (format 2 with the
+    all-actions feasibility graph, format 1 without)."""
     directory = Path(directory)
     io = graph_io(num_objects)
+    graphs = GRAPHS + (OPTIONAL_GRAPHS if all_actions else ())
     manifest = {
-        "format": FORMAT,
+        "format": FORMAT if all_actions else FORMATS[0],
         "domain": domain,
         "schema": schema.to_json(),
         "max_tokens": schema.max_tokens,
         "observation_shape": list(observation_shape),
         "latent_shape": list(latent_shape),
         "num_objects": num_objects,
-        "graphs": {g: {"file": f"{g}.onnx", **io[g]} for g in GRAPHS},
+        "graphs": {g: {"file": f"{g}.onnx", **io[g]} for g in graphs},
         "training": training or {},
         "data": data or {},
         "parity": parity or {},
@@ -126,13 +142,17 @@ def load_bundle(directory: str | Path) -> Bundle:
     except json.JSONDecodeError as exc:
         raise BundleError(f"{path} is not valid JSON: {exc}") from exc
     fmt = _require(manifest, "format", path)
-    if fmt != FORMAT:
-        raise BundleError(f"bundle format {fmt!r}; this version of parl reads {FORMAT!r}")
+    if fmt not in FORMATS:
+        raise BundleError(f"bundle format {fmt!r}; this version of parl reads {list(FORMATS)}")
     schema = ActionSchema.from_json(_require(manifest, "schema", path))
     num_objects = manifest.get("num_objects")
     expected = graph_io(num_objects)
     graphs = _require(manifest, "graphs", path)
-    for g in GRAPHS:
+    optional = OPTIONAL_GRAPHS if fmt == FORMAT else ()
+    unknown = sorted(set(graphs) - set(GRAPHS) - set(optional)) if isinstance(graphs, dict) else []
+    if unknown:
+        raise BundleError(f"{path} names graphs a {fmt} bundle has not: {unknown}")
+    for g in GRAPHS + tuple(g for g in optional if g in graphs):
         entry = graphs.get(g)
         if entry is None:
             raise BundleError(f"{path} names no {g} graph")

@@ -1,8 +1,11 @@
 """Export torch encoder / feasibility / transition modules to a parl bundle, checking parity.
 
-Each graph gets the contract's input and output names and a dynamic batch axis. After export the
-ONNX graphs are run on held-out inputs and compared with torch; the largest absolute difference of
-each graph goes in the manifest, and the export fails above ``tolerance``.
+The all-actions feasibility graph (format 2) is built from the feasibility module: its own
+``all_actions(latent, table)`` where it has one (the grid model computes the action side once),
+else the per-pair module applied to every (latent, action) pair inside the graph. Each graph gets
+the contract's input and output names and a dynamic batch axis. After export the ONNX graphs are
+run on held-out inputs and compared with torch; the largest absolute difference of each graph
+goes in the manifest, and the export fails above ``tolerance``.
 """
 
 from __future__ import annotations
@@ -18,6 +21,26 @@ from parl.actions import ActionSchema
 from parl.bundle import graph_io, load_bundle, write_manifest
 from parl.errors import BundleError
 from parl.supervision import declare
+
+
+class AllActions(torch.nn.Module):
+    """``latent [n, ...]`` (and ``object_mask [n, N]``) -> the feasibility of every action of
+    ``table [A, K]``, ``[n, A]``."""
+
+    def __init__(self, feasibility: torch.nn.Module, table: np.ndarray) -> None:
+        super().__init__()
+        self.feasibility = feasibility
+        self.register_buffer("table", torch.as_tensor(np.asarray(table, np.int64)))
+
+    def forward(self, latent: torch.Tensor, *mask: torch.Tensor) -> torch.Tensor:
+        every = getattr(self.feasibility, "all_actions", None)
+        if every is not None and not mask:
+            return every(latent, self.table)
+        n, a = latent.shape[0], self.table.shape[0]
+        pairs = latent.repeat_interleave(a, dim=0)
+        masks = [m.repeat_interleave(a, dim=0) for m in mask]
+        out = self.feasibility(pairs, *masks, self.table.repeat(n, 1))
+        return out.reshape(n, a)
 
 
 def _export(module: torch.nn.Module, args: tuple, path: Path, inputs: list[str], output: str):
@@ -93,6 +116,28 @@ def export_bundle(
         io["transition"]["inputs"],
         "next_latent",
     )
+    every = AllActions(feasibility, table).eval()
+    with torch.no_grad():
+        feas_all = every(latents, *extra)
+        n, a = len(latents), len(table)
+        per_pair = feasibility(
+            latents.repeat_interleave(a, 0),
+            *(m.repeat_interleave(a, 0) for m in extra),
+            torch.as_tensor(table).repeat(n, 1),
+        ).reshape(n, a)
+    own = hasattr(feasibility, "all_actions")  # else the graph is the per-pair module itself
+    if own and not torch.allclose(feas_all, per_pair, atol=tolerance, rtol=0):
+        raise BundleError(
+            "the feasibility module's all_actions disagrees with its per-pair scores by"
+            f" {float((feas_all - per_pair).abs().max()):.3g}"
+        )
+    _export(
+        every,
+        (latents, *extra),
+        directory / "feasibility_all.onnx",
+        io["feasibility_all"]["inputs"],
+        "feasibility",
+    )
 
     fields = {
         "domain": domain,
@@ -120,6 +165,9 @@ def export_bundle(
         ),
         "transition": float(
             np.abs(model.transition(latents.numpy(), actions.numpy(), m) - nxt.numpy()).max()
+        ),
+        "feasibility_all": float(
+            np.abs(model.feasibility_all(latents.numpy(), m) - per_pair.numpy()).max()
         ),
     }
     broken = sorted(k for k, v in diffs.items() if not np.isfinite(v))

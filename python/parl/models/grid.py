@@ -484,6 +484,47 @@ class GridFeasibility(nn.Module):
         scores = torch.bmm(latent.flatten(1, 2), folded.transpose(1, 2))  # [B, cells, heads]
         return self._decide(scores.amax(dim=1) + offset + beta, e)
 
+    def all_logits(self, latent: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Logits ``[B, A]`` of every action of ``actions [A, K]`` in each latent ``[B, H, W, C]``
+        (the exported all-actions graph): the action side is computed once for all states, and
+        each state's cells are matched against all actions in one product, without a copy of the
+        latent per pair."""
+        B, A = latent.shape[0], actions.shape[0]
+        cells = latent.flatten(1, 2)  # [B, cells, C]
+        if self.conjunctive:
+            # A word's match does not depend on the action it is in: match each distinct word
+            # once, then sum each action's words (a constant count matrix [A, V]).
+            rows = actions.tolist()
+            words = sorted({w for row in rows for w in row if w != 0})
+            counts = torch.tensor(
+                [[row.count(w) for w in words] for row in rows], dtype=cells.dtype
+            )
+            q = self.query(self.words(torch.tensor(words)))  # [V, hf + heads]
+            hf = self.heads * self.width
+            gamma = q[:, :hf].reshape(len(words) * self.heads, self.width)
+            x = cells @ gamma.T + q[:, hf:].reshape(-1)  # [B, cells, V * heads]
+            log_sigmoid = torch.clamp(x, max=0.0) - torch.log1p(torch.exp(-x.abs()))
+            per_word = log_sigmoid.unflatten(-1, (len(words), self.heads)).transpose(2, 3)
+            per_cell = per_word @ counts.T  # [B, cells, heads, A]
+            if self.reach_gate:
+                if self.gate_grad:
+                    face = (cells[..., -1].clamp(min=0.0) + GATE_FLOOR).log()
+                else:
+                    face = cells[..., -1].detach().clamp(min=GATE_FLOOR).log()
+                per_cell = per_cell + face[:, :, None, None]
+            return self._decide(per_cell.amax(dim=1).transpose(1, 2), None)  # [B, A]
+        e, gamma, beta = self._condition(actions)  # [A, K * word_dim], [A, heads, width], ...
+        if not isinstance(self.keys, nn.Identity):  # fold the key projection into the action side
+            weight = self.keys.weight.view(self.heads, self.width, -1)
+            beta = beta + (gamma * self.keys.bias.view(self.heads, self.width)).sum(-1)
+            gamma = torch.einsum("ahw,hwc->ahc", gamma, weight)
+        pooled = (cells @ gamma.flatten(0, 1).T).amax(dim=1).view(B, A, self.heads)
+        return self._decide(pooled + beta, e.expand(B, A, -1))
+
+    def all_actions(self, latent: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Probabilities ``[B, A]`` of :meth:`all_logits`."""
+        return torch.sigmoid(self.all_logits(latent, actions))
+
     def forward(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(self.logits(latent, action))
 

@@ -1,4 +1,4 @@
-"""A bundle's three graphs in onnxruntime (Python), for the reference planner and for checks.
+"""A bundle's graphs in onnxruntime (Python), for the reference planner and for checks.
 
 Opening validates every graph's input and output names, dtypes and non-batch dimensions against
 the manifest, as the Rust core does.
@@ -20,7 +20,8 @@ _DTYPES = {"tensor(float)": "float32", "tensor(int64)": "int64", "tensor(bool)":
 
 
 class OnnxModel:
-    """Encoder, feasibility and transition sessions of one bundle."""
+    """Encoder, feasibility and transition sessions of one bundle (and the all-actions
+    feasibility graph where the bundle has one)."""
 
     def __init__(self, bundle: Bundle, threads: int = 1) -> None:
         self.bundle = bundle
@@ -29,7 +30,8 @@ class OnnxModel:
         options.inter_op_num_threads = 1
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self.sessions: dict[str, ort.InferenceSession] = {}
-        for name in ("encoder", "feasibility", "transition"):
+        names = ("encoder", "feasibility", "transition")
+        for name in names + (("feasibility_all",) if bundle.has_all_actions else ()):
             path = bundle.graph_path(name)
             try:
                 self.sessions[name] = ort.InferenceSession(
@@ -57,8 +59,14 @@ class OnnxModel:
                 [lat, *mask, ("action", "int64", [k])],
                 [("next_latent", "float32", list(b.latent_shape))],
             ),
+            "feasibility_all": (
+                [lat, *mask],
+                [("feasibility", "float32", [len(b.schema.actions)])],
+            ),
         }
         for name, (inputs, outputs) in signatures.items():
+            if name not in self.sessions:
+                continue
             session = self.sessions[name]
             file = b.manifest["graphs"][name]["file"]
             actual = {i.name: i for i in session.get_inputs()}
@@ -109,6 +117,19 @@ class OnnxModel:
         """``n`` pairs -> ``[n]`` probabilities."""
         feed = {"latent": latents, "action": actions, **self._mask_feed(masks, len(latents))}
         return self.sessions["feasibility"].run(["feasibility"], feed)[0].reshape(len(latents))
+
+    def feasibility_all(self, latents: np.ndarray, masks: np.ndarray | None = None) -> np.ndarray:
+        """``[n, *latent_shape]`` -> ``[n, num_actions]`` probabilities of every action (the
+        all-actions graph; the per-pair graph on every pair where the bundle has none)."""
+        latents = np.ascontiguousarray(latents, dtype=np.float32)
+        if "feasibility_all" in self.sessions:
+            feed = {"latent": latents, **self._mask_feed(masks, len(latents))}
+            return self.sessions["feasibility_all"].run(["feasibility"], feed)[0]
+        table = np.asarray(self.bundle.schema.token_table, np.int64)
+        n, a = len(latents), len(table)
+        m = None if masks is None else np.repeat(masks, a, axis=0)
+        pairs = np.repeat(latents, a, axis=0)
+        return self.feasibility(pairs, np.tile(table, (n, 1)), m).reshape(n, a)
 
     def transition(
         self, latents: np.ndarray, actions: np.ndarray, masks: np.ndarray | None = None

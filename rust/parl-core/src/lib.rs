@@ -14,6 +14,6 @@ pub mod search;
 pub mod testing;
 
 pub use error::{Error, Result};
-pub use model::{Model, PairBatch};
+pub use model::{Model, PairBatch, StateBatch};
 pub use schema::{ActionSchema, GoalPattern};
 pub use search::{Plan, Query, SearchConfig, Stats, plan, plan_batch};

@@ -16,6 +16,17 @@ pub struct PairBatch<'a> {
     pub n: usize,
 }
 
+/// `n` latent states (with their object masks), flattened row-major.
+#[derive(Debug, Clone, Copy)]
+pub struct StateBatch<'a> {
+    /// `n * latent_len` latent values.
+    pub latents: &'a [f32],
+    /// `n * mask_len` object-mask values (empty for models without an object mask).
+    pub masks: &'a [bool],
+    /// Number of states.
+    pub n: usize,
+}
+
 /// A learned (or rule-based) abstract model. Implementations must be deterministic: the same
 /// pairs give the same outputs, whatever the batch they arrive in.
 pub trait Model: Send + Sync {
@@ -29,4 +40,17 @@ pub trait Model: Send + Sync {
     fn feasibility(&self, batch: &PairBatch<'_>) -> Result<Vec<f32>>;
     /// The latent state after each pair's action; `n * latent_len` values.
     fn transition(&self, batch: &PairBatch<'_>) -> Result<Vec<f32>>;
+    /// Whether [`Model::feasibility_all`] is available: then the search scores every action of
+    /// a beam node in one row instead of pair by pair.
+    fn scores_all_actions(&self) -> bool {
+        false
+    }
+    /// Feasibility of every action (in the schema's order, the search's token table) in each
+    /// state: `n * num_actions` values, equal to [`Model::feasibility`] on each pair.
+    fn feasibility_all(&self, batch: &StateBatch<'_>) -> Result<Vec<f32>> {
+        let _ = batch;
+        Err(crate::error::Error::Model(
+            "this model scores (state, action) pairs only".into(),
+        ))
+    }
 }

@@ -14,11 +14,14 @@ use ort::value::{TensorElementType, TensorRef, ValueType};
 use serde::Deserialize;
 
 use crate::error::{Error, Result};
-use crate::model::{Model, PairBatch};
+use crate::model::{Model, PairBatch, StateBatch};
 use crate::schema::ActionSchema;
 
-/// The bundle format this crate reads.
-pub const BUNDLE_FORMAT: &str = "parl-bundle/1";
+/// The bundle format this crate writes about and reads (2: with the all-actions feasibility graph).
+pub const BUNDLE_FORMAT: &str = "parl-bundle/2";
+
+/// Every bundle format this crate reads (format 1 has no all-actions feasibility graph).
+pub const BUNDLE_FORMATS: [&str; 2] = ["parl-bundle/1", BUNDLE_FORMAT];
 
 static RUNTIME: OnceLock<std::result::Result<(PathBuf, Environment), String>> = OnceLock::new();
 
@@ -71,12 +74,14 @@ struct Graphs {
     encoder: GraphIo,
     feasibility: GraphIo,
     transition: GraphIo,
+    /// Format 2: every action's feasibility per latent in one call.
+    feasibility_all: Option<GraphIo>,
 }
 
 /// The fields of `manifest.json` that the planner needs.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Manifest {
-    /// Format version, [`BUNDLE_FORMAT`].
+    /// Format version, one of [`BUNDLE_FORMATS`].
     pub format: String,
     /// The domain the model was trained on (`babyai`, `kitchen`, ...).
     pub domain: String,
@@ -104,13 +109,14 @@ impl Default for SessionOptions {
     }
 }
 
-/// A loaded bundle: the manifest, the schema and the three graphs.
+/// A loaded bundle: the manifest, the schema and the three graphs (four with format 2).
 pub struct OnnxModel {
     manifest: Manifest,
     schema: ActionSchema,
     encoder: Mutex<Session>,
     feasibility: Mutex<Session>,
     transition: Mutex<Session>,
+    feasibility_all: Option<Mutex<Session>>,
     latent_len: usize,
     mask_len: usize,
     observation_len: usize,
@@ -137,9 +143,15 @@ impl OnnxModel {
                 path.display()
             ))
         })?;
-        if manifest.format != BUNDLE_FORMAT {
+        if !BUNDLE_FORMATS.contains(&manifest.format.as_str()) {
             return Err(Error::Bundle(format!(
-                "bundle format {:?}; this version of parl reads {BUNDLE_FORMAT:?}",
+                "bundle format {:?}; this version of parl reads {BUNDLE_FORMATS:?}",
+                manifest.format
+            )));
+        }
+        if manifest.format == BUNDLE_FORMATS[0] && manifest.graphs.feasibility_all.is_some() {
+            return Err(Error::Bundle(format!(
+                "a {:?} bundle has no feasibility_all graph; its manifest names one",
                 manifest.format
             )));
         }
@@ -168,6 +180,12 @@ impl OnnxModel {
         let encoder = open(&manifest.graphs.encoder)?;
         let feasibility = open(&manifest.graphs.feasibility)?;
         let transition = open(&manifest.graphs.transition)?;
+        let feasibility_all = manifest
+            .graphs
+            .feasibility_all
+            .as_ref()
+            .map(open)
+            .transpose()?;
 
         let k = schema.max_tokens();
         let obs = &manifest.observation_shape;
@@ -200,6 +218,20 @@ impl OnnxModel {
             &pair_in,
             &[("next_latent", lat.clone())],
         )?;
+        if let (Some(session), Some(io)) = (&feasibility_all, &manifest.graphs.feasibility_all) {
+            let state_in: Vec<Expected> = pair_in
+                .iter()
+                .filter(|e| e.0 != "action")
+                .cloned()
+                .collect();
+            check_graph(
+                "feasibility_all",
+                session,
+                io,
+                &state_in,
+                &[("feasibility", vec![schema.num_actions()])],
+            )?;
+        }
         Ok(Self {
             latent_len: product(lat),
             mask_len: n.unwrap_or(0),
@@ -209,6 +241,7 @@ impl OnnxModel {
             encoder: Mutex::new(encoder),
             feasibility: Mutex::new(feasibility),
             transition: Mutex::new(transition),
+            feasibility_all: feasibility_all.map(Mutex::new),
         })
     }
 
@@ -445,5 +478,33 @@ impl Model for OnnxModel {
 
     fn transition(&self, batch: &PairBatch<'_>) -> Result<Vec<f32>> {
         self.run_pairs(&self.transition, "next_latent", batch)
+    }
+
+    fn scores_all_actions(&self) -> bool {
+        self.feasibility_all.is_some()
+    }
+
+    fn feasibility_all(&self, b: &StateBatch<'_>) -> Result<Vec<f32>> {
+        let Some(which) = &self.feasibility_all else {
+            return Err(Error::Model(
+                "this bundle has no all-actions feasibility graph (format 1)".into(),
+            ));
+        };
+        let mut lshape = vec![b.n];
+        lshape.extend(&self.manifest.latent_shape);
+        let latent = tensor(&lshape, b.latents)?;
+        let mut session = which.lock().map_err(|_| poisoned())?;
+        let out = if self.mask_len > 0 {
+            let mask = tensor(&[b.n, self.mask_len], b.masks)?;
+            session.run(ort::inputs!["latent" => latent, "object_mask" => mask])
+        } else {
+            session.run(ort::inputs!["latent" => latent])
+        }
+        .map_err(|e| Error::Model(format!("the feasibility_all graph failed: {e}")))?;
+        extract(
+            &out["feasibility"],
+            b.n * self.schema.num_actions(),
+            "feasibility_all",
+        )
     }
 }

@@ -1,7 +1,8 @@
 //! Beam search over the abstract action space with min-feasibility scoring.
 //!
 //! At each depth every (beam node, action) pair is scored by the feasibility model, in batches of
-//! at most `max_batch`; a child's score is `min(parent score, feasibility)`. A child whose action
+//! at most `max_batch` (a model that scores all actions of a state in one row, such as a format-2
+//! bundle, gets whole beam nodes instead: at most `max(1, max_batch / actions)` per call); a child's score is `min(parent score, feasibility)`. A child whose action
 //! satisfies the goal is a finished candidate; of the others the best `beam_width` survive, and
 //! only they are rolled forward by the transition model, in batches of at most
 //! `transition_batch`. Ties break by (parent's beam position, action index). The result is the
@@ -20,7 +21,7 @@ use std::collections::HashMap;
 use std::time::Instant;
 
 use crate::error::{Error, Result};
-use crate::model::{Model, PairBatch};
+use crate::model::{Model, PairBatch, StateBatch};
 
 /// Search settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,7 +30,8 @@ pub struct SearchConfig {
     pub beam_width: usize,
     /// Maximum plan length.
     pub horizon: usize,
-    /// Most pairs per feasibility call.
+    /// Most pairs per feasibility call (with an all-actions model: `max_batch / actions` beam
+    /// nodes per call, at least one).
     pub max_batch: usize,
     /// Most states per transition call. A transition graph with a large per-cell intermediate
     /// (a snapped content's distances to every real cell) runs several times faster per state
@@ -362,7 +364,11 @@ pub fn plan_batch(
         if pairs.is_empty() {
             break;
         }
-        let mut feas = batcher.run(model, Kind::Feasibility, &pairs, &mut searches, token_table)?;
+        let mut feas = if model.scores_all_actions() {
+            batcher.run_nodes(model, &pairs, &mut searches, num_actions)?
+        } else {
+            batcher.run(model, Kind::Feasibility, &pairs, &mut searches, token_table)?
+        };
         for (f, pair) in feas.iter_mut().zip(&pairs) {
             *f = probability(*f, pair.action)?;
         }
@@ -556,6 +562,81 @@ impl Batcher {
             masks: Vec::new(),
             actions: Vec::new(),
         }
+    }
+
+    /// Feasibility of `pairs` (grouped by search, then beam slot) from one all-actions row per
+    /// beam node: each node's latent is copied once, at most `max(1, max_batch / num_actions)`
+    /// nodes per call. Returns one feasibility per pair, in order.
+    fn run_nodes(
+        &mut self,
+        model: &dyn Model,
+        pairs: &[PairRef],
+        searches: &mut [Search<'_>],
+        num_actions: usize,
+    ) -> Result<Vec<f32>> {
+        // (first pair, end pair) of each node, in order.
+        let mut nodes: Vec<(usize, usize)> = Vec::new();
+        for (i, p) in pairs.iter().enumerate() {
+            match nodes.last_mut() {
+                Some((start, end))
+                    if pairs[*start].search == p.search && pairs[*start].slot == p.slot =>
+                {
+                    *end = i + 1
+                }
+                _ => nodes.push((i, i + 1)),
+            }
+        }
+        let per_call = (self.max_batch / num_actions.max(1)).max(1);
+        let mut out = vec![0.0; pairs.len()];
+        for chunk in nodes.chunks(per_call) {
+            self.latents.clear();
+            self.masks.clear();
+            for &(start, _) in chunk {
+                let p = pairs[start];
+                let s = &searches[p.search as usize];
+                let at = p.slot as usize * self.latent_len;
+                self.latents
+                    .extend_from_slice(&s.beam_latents[at..at + self.latent_len]);
+                self.masks.extend_from_slice(s.query.mask);
+            }
+            let batch = StateBatch {
+                latents: &self.latents,
+                masks: &self.masks,
+                n: chunk.len(),
+            };
+            let t = Instant::now();
+            let rows = model.feasibility_all(&batch)?;
+            let seconds = t.elapsed().as_secs_f64();
+            if rows.len() != chunk.len() * num_actions {
+                return Err(Error::Model(format!(
+                    "the all-actions feasibility model returned {} values for {} states of {} \
+                     actions; expected {}",
+                    rows.len(),
+                    chunk.len(),
+                    num_actions,
+                    chunk.len() * num_actions
+                )));
+            }
+            for (row, &(start, end)) in rows.chunks(num_actions).zip(chunk) {
+                for p in start..end {
+                    out[p] = row[pairs[p].action as usize];
+                }
+            }
+            let computed = chunk.len() * num_actions;
+            let mut i = 0;
+            while i < chunk.len() {
+                let si = pairs[chunk[i].0].search;
+                let n = chunk[i..]
+                    .iter()
+                    .take_while(|(start, _)| pairs[*start].search == si)
+                    .count();
+                let stats = &mut searches[si as usize].stats;
+                stats.model_seconds += seconds * n as f64 / chunk.len() as f64;
+                stats.feasibility_batches.push(computed);
+                i += n;
+            }
+        }
+        Ok(out)
     }
 
     /// Evaluate `pairs` (grouped by search, in order) and return the outputs in the same order:

@@ -175,3 +175,54 @@ impl Model for Constant {
         Ok(b.latents[..b.n].to_vec())
     }
 }
+
+/// `inner` with the all-actions feasibility ([`Model::feasibility_all`]) computed pair by pair
+/// over `token_table`, to test that the search's per-node path gives the per-pair plans.
+#[derive(Debug, Clone)]
+pub struct AllActions<M> {
+    /// The wrapped model.
+    pub inner: M,
+    /// `[num_actions * K]` token ids, the table the search is given.
+    pub token_table: Vec<i64>,
+    /// Words per action.
+    pub k: usize,
+}
+
+impl<M: Model> Model for AllActions<M> {
+    fn latent_len(&self) -> usize {
+        self.inner.latent_len()
+    }
+    fn mask_len(&self) -> usize {
+        self.inner.mask_len()
+    }
+    fn feasibility(&self, b: &PairBatch<'_>) -> Result<Vec<f32>> {
+        self.inner.feasibility(b)
+    }
+    fn transition(&self, b: &PairBatch<'_>) -> Result<Vec<f32>> {
+        self.inner.transition(b)
+    }
+    fn scores_all_actions(&self) -> bool {
+        true
+    }
+    fn feasibility_all(&self, b: &crate::model::StateBatch<'_>) -> Result<Vec<f32>> {
+        let (ll, ml) = (self.latent_len(), self.mask_len());
+        let a = self.token_table.len() / self.k;
+        let mut latents = Vec::with_capacity(b.n * a * ll);
+        let mut masks = Vec::with_capacity(b.n * a * ml);
+        for i in 0..b.n {
+            for _ in 0..a {
+                latents.extend_from_slice(&b.latents[i * ll..(i + 1) * ll]);
+                masks.extend_from_slice(&b.masks[i * ml..(i + 1) * ml]);
+            }
+        }
+        let actions: Vec<i64> = (0..b.n)
+            .flat_map(|_| self.token_table.iter().copied())
+            .collect();
+        self.inner.feasibility(&PairBatch {
+            latents: &latents,
+            masks: &masks,
+            actions: &actions,
+            n: b.n * a,
+        })
+    }
+}

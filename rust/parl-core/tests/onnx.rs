@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use parl_core::onnx::{OnnxModel, SessionOptions, init_runtime};
-use parl_core::{Error, Model, Query, SearchConfig, plan, plan_batch};
+use parl_core::{Error, Model, PairBatch, Query, SearchConfig, plan, plan_batch};
 
 fn setup() -> Option<PathBuf> {
     let required = std::env::var("PARL_REQUIRE_ONNX").is_ok_and(|v| v == "1");
@@ -75,7 +75,12 @@ fn a_manifest_that_disagrees_with_its_graphs_is_rejected() {
     let Some(root) = setup() else { return };
     let dir = std::env::temp_dir().join(format!("parl-onnx-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    for f in ["encoder.onnx", "feasibility.onnx", "transition.onnx"] {
+    for f in [
+        "encoder.onnx",
+        "feasibility.onnx",
+        "transition.onnx",
+        "feasibility_all.onnx",
+    ] {
         std::fs::copy(root.join("grid").join(f), dir.join(f)).unwrap();
     }
     let text = std::fs::read_to_string(root.join("grid/manifest.json")).unwrap();
@@ -94,4 +99,67 @@ fn a_manifest_that_disagrees_with_its_graphs_is_rejected() {
         other => panic!("expected a bundle error, got {:?}", other.err()),
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A model's per-pair graphs only (its all-actions graph hidden).
+struct PairsOnly<'a>(&'a OnnxModel);
+
+impl Model for PairsOnly<'_> {
+    fn latent_len(&self) -> usize {
+        self.0.latent_len()
+    }
+    fn mask_len(&self) -> usize {
+        self.0.mask_len()
+    }
+    fn feasibility(&self, b: &PairBatch<'_>) -> parl_core::Result<Vec<f32>> {
+        self.0.feasibility(b)
+    }
+    fn transition(&self, b: &PairBatch<'_>) -> parl_core::Result<Vec<f32>> {
+        self.0.transition(b)
+    }
+}
+
+#[test]
+fn the_all_actions_graph_gives_the_per_pair_plans() {
+    let Some(root) = setup() else { return };
+    for dir in ["grid", "object"] {
+        let model = OnnxModel::load(&root.join(dir), &SessionOptions::default()).unwrap();
+        assert!(model.scores_all_actions(), "{dir}: a format-2 fixture");
+        let n = 6;
+        let len = model.observation_len();
+        let obs: Vec<f32> = (0..n * len).map(|i| ((i * 37) % 6) as f32).collect();
+        let ml = model.mask_len();
+        let masks: Vec<bool> = (0..n * ml)
+            .map(|i| i % ml.max(1) < 2 + i / ml.max(1) % 3)
+            .collect();
+        let latents = model.encode(&obs, &masks, n).unwrap();
+        let schema = model.schema().clone();
+        let a = schema.num_actions();
+        let goals: Vec<Vec<bool>> = (0..n)
+            .map(|i| (0..a).map(|j| j == (5 * i + 1) % a).collect())
+            .collect();
+        let ll = model.latent_len();
+        let queries: Vec<Query> = (0..n)
+            .map(|i| Query {
+                latent: &latents[i * ll..(i + 1) * ll],
+                mask: &masks[i * ml..(i + 1) * ml],
+                goal: &goals[i],
+                exclude: &[],
+            })
+            .collect();
+        let cfg = SearchConfig {
+            beam_width: 8,
+            horizon: 4,
+            accept_threshold: 0.99,
+            ..SearchConfig::default()
+        };
+        let rows = plan_batch(&model, schema.token_table(), &cfg, &queries).unwrap();
+        let pairs = plan_batch(&PairsOnly(&model), schema.token_table(), &cfg, &queries).unwrap();
+        for (r, p) in rows.iter().zip(&pairs) {
+            assert_eq!(r.actions, p.actions, "{dir}");
+            for (x, y) in r.scores.iter().zip(&p.scores) {
+                assert!((x - y).abs() < 1e-5, "{dir}: {x} vs {y}");
+            }
+        }
+    }
 }

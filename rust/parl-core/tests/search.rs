@@ -1,6 +1,8 @@
 //! Beam search on rule-based models whose optimal plans are known.
 
-use parl_core::testing::{Constant, KeyDoorChain, ZeroCost, babyai_schema, kitchen_schema};
+use parl_core::testing::{
+    AllActions, Constant, KeyDoorChain, ZeroCost, babyai_schema, kitchen_schema,
+};
 use parl_core::{ActionSchema, Error, GoalPattern, Plan, Query, SearchConfig, plan, plan_batch};
 
 fn words(schema: &ActionSchema, plan: &Plan) -> Vec<String> {
@@ -455,4 +457,43 @@ fn dedupe_keeps_the_chain_that_distractors_crowd_out_of_the_beam() {
         &[],
     );
     assert_eq!(a.actions, b.actions);
+}
+
+#[test]
+fn all_actions_rows_give_the_per_pair_plans() {
+    for schema in [babyai_schema(), kitchen_schema()] {
+        let pairs = ZeroCost { latent_len: 8 };
+        let rows = AllActions {
+            inner: pairs.clone(),
+            token_table: schema.token_table().to_vec(),
+            k: schema.max_tokens(),
+        };
+        let a = schema.num_actions();
+        let (latents, goals) = zero_cost_queries(10, 8, a);
+        let excludes: Vec<Vec<usize>> = (0..10).map(|i| vec![i, i + 3]).collect();
+        let queries: Vec<Query> = (0..10)
+            .map(|i| Query {
+                latent: &latents[i],
+                mask: &[],
+                goal: &goals[i],
+                exclude: &excludes[i],
+            })
+            .collect();
+        for dedupe in [false, true] {
+            let cfg = SearchConfig {
+                dedupe,
+                max_batch: 100,
+                accept_threshold: 0.95,
+                ..config(6, 4)
+            };
+            let by_pair = plan_batch(&pairs, schema.token_table(), &cfg, &queries).unwrap();
+            let by_row = plan_batch(&rows, schema.token_table(), &cfg, &queries).unwrap();
+            for (p, r) in by_pair.iter().zip(&by_row) {
+                assert_eq!((&p.actions, &p.scores), (&r.actions, &r.scores));
+                assert_eq!(p.stats.evaluations, r.stats.evaluations);
+                let most = (100 / a).max(1) * a;
+                assert!(r.stats.feasibility_batches.iter().all(|&b| b <= most));
+            }
+        }
+    }
 }
