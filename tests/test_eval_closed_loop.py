@@ -344,3 +344,31 @@ def test_search_settings_come_from_the_bundle_unless_given(babyai_bundle, tmp_pa
     given = {"beam_width": 5, "horizon": None, "dedupe": False}
     mixed = evaluate_bundle(stored, ["key-door"], search=given, threads=2, **kwargs)[0].search
     assert mixed == {**expected, "beam_width": 5, "dedupe": False, "threads": 2}
+
+
+@pytest.mark.parametrize("open_loop", [False, True])
+def test_many_envs_side_by_side_give_the_one_by_one_episodes(open_loop) -> None:
+    """``envs > 1`` (two halves taking turns, each planned in one batched call) gives every
+    episode the one-by-one loop gives, in seed order, with more seeds than envs; bad counts and
+    sources that cannot batch are refused."""
+    import parl
+    from parl.planning.sources import BundleSource
+
+    source = BundleSource(parl.load("babyai/key-door"))
+
+    def run(envs: int):
+        result = evaluate_setting(
+            "key-door", source, num_tasks=7, seed=1_100_000, progress=False,
+            replan=not open_loop, envs=envs,
+        )  # fmt: skip
+        return [
+            (e.seed, [(s.plan, s.action, s.feasible) for s in e.trace]) for e in result.episodes
+        ]
+
+    one = run(1)
+    assert [s for s, _ in one] == list(range(1_100_000, 1_100_007))
+    assert run(3) == one and run(16) == one
+    with pytest.raises(InputError, match="envs must be an integer"):
+        evaluate_setting("key-door", source, num_tasks=1, progress=False, envs=0)
+    with pytest.raises(InputError, match="cannot plan many episodes"):
+        evaluate_setting("key-door", OracleSource(), num_tasks=1, progress=False, envs=2)

@@ -110,6 +110,12 @@ def run_command(
     oracle: Annotated[
         bool, typer.Option(help="plan with the symbolic oracle instead (validates the harness)")
     ] = False,
+    envs: Annotated[
+        int,
+        typer.Option(
+            help="environments run side by side, all replanned in one batched call (same episodes)"
+        ),
+    ] = 1,
     out: Annotated[Path, typer.Option(help="results directory")] = RESULTS,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
@@ -156,6 +162,7 @@ def run_command(
             reference_tasks=reference_tasks,
             replan=not open_loop,
             progress=progress,
+            envs=envs,
         )
     for r in results:
         path = write_setting(r, out)

@@ -19,7 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 from parl.bundle import Bundle, load_bundle
-from parl.errors import BundleError
+from parl.errors import BundleError, InputError
 from parl.eval.intervals import wilson
 from parl.eval.tasks import (
     DEFAULT_TASKS,
@@ -30,7 +30,13 @@ from parl.eval.tasks import (
     task_seeds,
 )
 from parl.planner import Planner, SearchSettings
-from parl.planning.closed_loop import FAILURE_KINDS, MAX_ABSTRACT_ACTIONS, Episode, run_episode
+from parl.planning.closed_loop import (
+    FAILURE_KINDS,
+    MAX_ABSTRACT_ACTIONS,
+    Episode,
+    run_episode,
+    run_episodes,
+)
 from parl.planning.sources import BundleSource, PlanSource
 
 MODES = {True: "closed loop", False: "open loop"}
@@ -154,23 +160,49 @@ def evaluate_setting(
     max_actions: int = MAX_ABSTRACT_ACTIONS,
     replan: bool = True,
     progress: bool = True,
+    envs: int = 1,
 ) -> SettingResult:
     """Run ``num_tasks`` tasks (seeds ``seed + i``) of ``setting``, open loop unless ``replan``.
 
     With a :class:`BundleSource` that checks the reference planner, ``reference_tasks`` limits
-    that check to the first tasks (``None``: all).
+    that check to the first tasks (``None``: all). With ``envs > 1`` that many environments run
+    side by side and every replanning step plans all of them in one call (the source must have
+    ``propose_batch``); the episodes are the same, and each step's planning time is its share of
+    the batched call.
     """
     spec = eval_setting(setting) if isinstance(setting, str) else setting
-    env = spec.make_env()
+    wants_reference = getattr(source, "reference", False)
+    if isinstance(envs, bool) or not isinstance(envs, int) or envs < 1:
+        raise InputError(f"envs must be an integer of at least 1, got {envs!r}")
+    if envs > 1 and not hasattr(source, "propose_batch"):
+        raise InputError(f"{type(source).__name__} cannot plan many episodes at once (envs > 1)")
+    if envs > 1 and wants_reference and reference_tasks is not None:
+        raise InputError("the reference check of the first tasks runs one episode at a time")
+    seeds = task_seeds(num_tasks, seed)
     episodes: list[Episode] = []
     start = time.perf_counter()
-    wants_reference = getattr(source, "reference", False)
-    bar = tqdm(task_seeds(num_tasks, seed), desc=spec.name, unit="task", disable=not progress)
-    for i, s in enumerate(bar):
-        if wants_reference:
-            source.reference = reference_tasks is None or i < reference_tasks  # type: ignore[attr-defined]
-        episodes.append(run_episode(env, s, source, replan=replan, max_actions=max_actions))
-        bar.set_postfix(success=f"{sum(e.success for e in episodes) / len(episodes):.3f}")
+    bar = tqdm(seeds, desc=spec.name, unit="task", disable=not progress)
+    if envs > 1:
+
+        def tick(episode: Episode) -> None:
+            episodes.append(episode)
+            bar.update()
+            bar.set_postfix(success=f"{sum(e.success for e in episodes) / len(episodes):.3f}")
+
+        pool = [spec.make_env() for _ in range(min(envs, len(seeds)))]
+        episodes = []
+        ordered = run_episodes(
+            pool, seeds, source, replan=replan, max_actions=max_actions, on_episode=tick
+        )
+        bar.close()
+        episodes = ordered
+    else:
+        env = spec.make_env()
+        for i, s in enumerate(bar):
+            if wants_reference:
+                source.reference = reference_tasks is None or i < reference_tasks  # type: ignore[attr-defined]
+            episodes.append(run_episode(env, s, source, replan=replan, max_actions=max_actions))
+            bar.set_postfix(success=f"{sum(e.success for e in episodes) / len(episodes):.3f}")
     if wants_reference:
         source.reference = True  # type: ignore[attr-defined]
     return SettingResult(
@@ -240,6 +272,7 @@ def evaluate_bundle(
     reference_tasks: int | None = None,
     replan: bool = True,
     progress: bool = True,
+    envs: int = 1,
 ) -> list[SettingResult]:
     """Evaluate one BabyAI bundle on each named setting (see :data:`EVAL_SETTINGS`).
 
@@ -262,6 +295,7 @@ def evaluate_bundle(
             reference_tasks=reference_tasks,
             replan=replan,
             progress=progress,
+            envs=envs,
         )
         for spec in specs
     ]

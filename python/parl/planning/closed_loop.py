@@ -36,14 +36,16 @@ Failure kinds (:func:`failure_kind`), by cause:
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections import deque
+from collections.abc import Callable, Generator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
 
-from parl.actions import AbstractAction
-from parl.planning.sources import PlanSource, Proposal
+from parl.actions import AbstractAction, ActionSchema
+from parl.planning.sources import BatchPlanSource, PlanSource, Proposal
 
 MAX_ABSTRACT_ACTIONS = 40
 FAILURE_KINDS = ("wrong plan", "infeasible plan", "no plan", "step limit")
@@ -123,6 +125,17 @@ def _distance(env: Any, goal: AbstractAction) -> int | None:
     return None if plan is None else len(plan)
 
 
+@dataclass(frozen=True)
+class Request:
+    """What an episode asks its source for: a plan from ``observation`` to ``goal``, with the
+    first actions ``exclude`` masked."""
+
+    env: Any
+    observation: np.ndarray
+    goal: AbstractAction
+    exclude: tuple[AbstractAction, ...]
+
+
 def run_episode(
     env: Any,
     seed: int,
@@ -140,13 +153,112 @@ def run_episode(
     ends (``"action limit"``) once that many actions were executed successfully (on-policy data
     collection caps episodes this way).
     """
+    episode = episode_steps(
+        env,
+        seed,
+        source.schema,
+        replan=replan,
+        max_actions=max_actions,
+        max_feasible=max_feasible,
+        on_step=on_step,
+    )
+    try:
+        request = next(episode)
+        while True:
+            r = request
+            request = episode.send(source.propose(r.env, r.observation, r.goal, list(r.exclude)))
+    except StopIteration as done:
+        return done.value
+
+
+def run_episodes(
+    envs: Sequence[Any],
+    seeds: Sequence[int],
+    source: BatchPlanSource,
+    *,
+    replan: bool = True,
+    max_actions: int = MAX_ABSTRACT_ACTIONS,
+    on_episode: Callable[[Episode], None] | None = None,
+) -> list[Episode]:
+    """The episodes of ``seeds`` (in that order), ``len(envs)`` at a time.
+
+    The envs are split into two halves that take turns: while one half's waiting episodes are
+    planned in one ``propose_batch`` call on a worker thread (the Rust search releases the GIL,
+    and their model calls share batches), the other half executes its actions in Python. Each
+    episode is the one :func:`run_episode` gives, since a batched search makes the plans it
+    makes root by root, whatever the batch.
+    """
+    if not envs:
+        raise ValueError("run_episodes needs at least one env")
+    queue = list(enumerate(seeds))[::-1]
+    done: dict[int, Episode] = {}
+    active: dict[int, tuple[int, Generator[Request, Proposal, Episode], Request]] = {}
+
+    def finish(index: int, episode: Episode) -> None:
+        done[index] = episode
+        if on_episode is not None:
+            on_episode(episode)
+
+    def start(slot: int) -> None:
+        while queue:
+            index, seed = queue.pop()
+            episode = episode_steps(
+                envs[slot], seed, source.schema, replan=replan, max_actions=max_actions
+            )
+            try:
+                active[slot] = (index, episode, next(episode))
+                return
+            except StopIteration as finished:
+                finish(index, finished.value)
+
+    def advance(slots: list[int], proposals: list[Proposal]) -> None:
+        for slot, proposal in zip(slots, proposals, strict=True):
+            index, episode, _ = active[slot]
+            try:
+                active[slot] = (index, episode, episode.send(proposal))
+            except StopIteration as finished:
+                del active[slot]
+                finish(index, finished.value)
+                start(slot)
+
+    def plan(half: int) -> None:
+        slots = sorted(k for k in active if k % 2 == half)
+        if slots:
+            requests = [active[k][2] for k in slots]
+            queued.append((half, slots, worker.submit(source.propose_batch, requests)))
+
+    for slot in range(min(len(envs), len(seeds))):
+        start(slot)
+    queued: deque[tuple[int, list[int], Future[list[Proposal]]]] = deque()
+    with ThreadPoolExecutor(max_workers=1) as worker:
+        plan(0)
+        plan(1)
+        while queued:  # the worker plans the next half while this one acts
+            half, slots, future = queued.popleft()
+            advance(slots, future.result())
+            plan(half)
+    return [done[i] for i in range(len(seeds))]
+
+
+def episode_steps(
+    env: Any,
+    seed: int,
+    schema: ActionSchema,
+    *,
+    replan: bool = True,
+    max_actions: int = MAX_ABSTRACT_ACTIONS,
+    max_feasible: int | None = None,
+    on_step: Callable[[Step, Proposal], None] | None = None,
+) -> Generator[Request, Proposal, Episode]:
+    """One episode as a coroutine: yields each :class:`Request` for a plan, is sent the
+    :class:`Proposal`, and returns the :class:`Episode` (see :func:`run_episode`)."""
     from parl.envs.babyai import execute, goal_action
     from parl.language import goal_from_sentence
 
     u = env.unwrapped
     obs, info = env.reset(seed=seed)
     mission = info["mission"]
-    goal = goal_from_sentence(mission, source.schema)
+    goal = goal_from_sentence(mission, schema)
     truth = goal_action(u)
     episode = Episode(seed, mission, str(goal), int(info["plan_length"]))
     exclude: list[AbstractAction] = []
@@ -159,7 +271,7 @@ def run_episode(
         before = u.last_obs.copy()
         planned = replan or not episode.trace
         if planned:
-            proposal = source.propose(env, before.astype("float32"), goal, exclude)
+            proposal = yield Request(env, before.astype("float32"), goal, tuple(exclude))
         else:
             rest = proposal.actions[1:]
             proposal = replace(proposal, actions=rest, scores=proposal.scores[1:], seconds=0.0)

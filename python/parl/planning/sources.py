@@ -48,6 +48,16 @@ class PlanSource(Protocol):
     ) -> Proposal: ...
 
 
+class BatchPlanSource(Protocol):
+    """A source that also plans many states in one call (the vectorised closed loop):
+    ``propose_batch(requests)`` returns one proposal per request, each the one ``propose``
+    would give."""
+
+    schema: ActionSchema
+
+    def propose_batch(self, requests: Sequence[Any]) -> list[Proposal]: ...
+
+
 class BundleSource:
     """The Rust planner over a bundle; with ``reference``, also the numpy reference planner."""
 
@@ -95,6 +105,35 @@ class BundleSource:
             plan.stats["total_seconds"],
             info,
         )
+
+    def propose_batch(self, requests: Sequence[Any]) -> list[Proposal]:
+        """Plans of many :class:`parl.planning.closed_loop.Request` in one ``plan_batch``
+        call; each proposal's ``seconds`` is the call's planning time shared out equally."""
+        if not requests:
+            return []
+        start = time.perf_counter()
+        plans = self.planner.plan_batch(
+            np.stack([r.observation for r in requests]),
+            [r.goal for r in requests],
+            excludes=[list(r.exclude) for r in requests],
+            settings=self.settings,
+        )
+        wall = (time.perf_counter() - start) / len(requests)
+        out = []
+        for r, plan in zip(requests, plans, strict=True):
+            info: dict[str, Any] = {
+                "wall_seconds": wall,
+                "model_seconds": plan.stats["model_seconds"],
+                "evaluations": plan.stats["evaluations"],
+                "batched": len(requests),
+            }
+            if self.reference and self._model is not None:
+                info.update(self._reference(r.observation, r.goal, r.exclude, list(plan.indices)))
+            seconds = plan.stats["total_seconds"] / len(requests)
+            out.append(
+                Proposal(plan.actions, plan.scores, plan.score, plan.accepted, seconds, info)
+            )
+        return out
 
     def _reference(
         self,
