@@ -2,8 +2,9 @@
 
 For each fixture bundle (or ``--bundle``) and the same roots and goals: the Rust planner (lazy:
 transitions only for survivors), the eager reference planner (every transition), and the raw
-onnxruntime calls alone for the batches the Rust planner made. Checks that the plans are equal and
-prints JSON with times and ratios; ``--sweep`` repeats the comparison for beam widths 1..64.
+onnxruntime calls alone for the batches the Rust planner made, interleaved search by search.
+Checks that the plans are equal and prints JSON with times and ratios; ``--sweep`` repeats the
+comparison for beam widths 1..64.
 
     python benchmarks/planner.py                 # fixture bundles, beam 32, horizon 6
     python benchmarks/planner.py --bundle DIR --searches 50 --sweep
@@ -39,7 +40,35 @@ def roots(bundle, n: int, seed: int):
     return rng.integers(0, 6, size=(n, *bundle.observation_shape)).astype(np.float32), None
 
 
+def raw_calls(model, batches, latent, table, mask, rng) -> float:
+    """Seconds of the bare onnxruntime calls of one search's batch sizes (``batches``: the
+    feasibility and transition sizes the Rust search used; all-actions calls where the bundle has
+    the graph, their size counted in pairs)."""
+    feas_sizes, trans_sizes = batches
+    every = model.bundle.has_all_actions
+    seconds = 0.0
+    for n in feas_sizes:
+        rows = max(1, n // len(table)) if every else n
+        lat = np.repeat(latent[None], rows, axis=0)
+        m = None if mask is None else np.repeat(mask[None], rows, axis=0)
+        t = time.perf_counter()
+        if every:
+            model.feasibility_all(lat, m)
+        else:
+            model.feasibility(lat, table[rng.integers(0, len(table), rows)], m)
+        seconds += time.perf_counter() - t
+    for n in trans_sizes:
+        lat = np.repeat(latent[None], n, axis=0)
+        m = None if mask is None else np.repeat(mask[None], n, axis=0)
+        t = time.perf_counter()
+        model.transition(lat, table[rng.integers(0, len(table), n)], m)
+        seconds += time.perf_counter() - t
+    return seconds
+
+
 def compare(path: Path, searches: int, settings: dict, seed: int = 0) -> dict:
+    """The three phases on the same searches, interleaved search by search (their order rotating),
+    so that a change of load biases none of the ratios."""
     bundle = load_bundle(path)
     planner, model = parl.load(path), OnnxModel(bundle)
     obs, masks = roots(bundle, searches, seed)
@@ -48,64 +77,70 @@ def compare(path: Path, searches: int, settings: dict, seed: int = 0) -> dict:
     actions = bundle.schema.actions
     goals = [actions[i] for i in rng.integers(0, len(actions), searches)]
     table = np.asarray(bundle.schema.token_table, dtype=np.int64)
+    every = model.feasibility_all if bundle.has_all_actions else None
 
-    rust_wall = rust_model = 0.0
-    rust_plans, batches = [], []
+    wall = {"rust": 0.0, "reference": 0.0, "raw": 0.0}
+    rust_model, evaluations, equal, max_score_diff = 0.0, 0, 0, 0.0
     for i in range(searches):
         m = None if masks is None else masks[i]
-        p = planner.plan_batch(
-            latents[i : i + 1],
-            [goals[i]],
-            masks=None if m is None else m[None],
-            from_latents=True,
-            **settings,
-        )[0]
-        rust_wall += p.stats["total_seconds"]
-        rust_model += p.stats["model_seconds"]
-        rust_plans.append(p)
-        batches.append((p.stats["feasibility_batches"], p.stats["transition_batches"]))
+        goal_mask = bundle.schema.goal_mask(goals[i])
+        out: dict = {}
 
-    ref_wall, equal, max_score_diff = 0.0, 0, 0.0
-    for i, p in enumerate(rust_plans):
-        m = None if masks is None else masks[i]
-        goal = bundle.schema.goal_mask(goals[i])
-        t = time.perf_counter()
-        ref = reference_plan(
-            model.feasibility, model.transition, table, latents[i], goal, mask=m, **settings
+        def rust(i=i, m=m, out=out):
+            t = time.perf_counter()
+            out["rust"] = planner.plan_batch(
+                latents[i : i + 1],
+                [goals[i]],
+                masks=None if m is None else m[None],
+                from_latents=True,
+                **settings,
+            )[0]
+            wall["rust"] += time.perf_counter() - t
+
+        def reference(i=i, m=m, goal_mask=goal_mask, out=out):
+            t = time.perf_counter()
+            out["reference"] = reference_plan(
+                model.feasibility, model.transition, table, latents[i], goal_mask, mask=m,
+                feasibility_all=every, **settings,
+            )  # fmt: skip
+            wall["reference"] += time.perf_counter() - t
+
+        phases = [rust, reference]
+        for phase in phases[i % 2 :] + phases[: i % 2]:
+            phase()
+        p, ref = out["rust"], out["reference"]
+        stats = p.stats
+        wall["raw"] += raw_calls(
+            model,
+            (stats["feasibility_batches"], stats["transition_batches"]),
+            latents[i],
+            table,
+            m,
+            rng,
         )
-        ref_wall += time.perf_counter() - t
+        rust_model += stats["model_seconds"]
+        evaluations += stats["evaluations"]
         equal += list(p.indices) == ref.actions
         if p.scores:
-            max_score_diff = max(
-                max_score_diff, float(np.abs(np.subtract(p.scores, ref.scores)).max())
-            )
-
-    raw = 0.0
-    for i, (feas_sizes, trans_sizes) in enumerate(batches):
-        for sizes, fn in ((feas_sizes, model.feasibility), (trans_sizes, model.transition)):
-            for n in sizes:
-                lat = np.repeat(latents[i : i + 1], n, axis=0)
-                act = table[rng.integers(0, len(table), n)]
-                m = None if masks is None else np.repeat(masks[i : i + 1], n, axis=0)
-                t = time.perf_counter()
-                fn(lat, act, m)
-                raw += time.perf_counter() - t
+            diff = float(np.abs(np.subtract(p.scores, ref.scores)).max())
+            max_score_diff = max(max_score_diff, diff)
     return {
         "bundle": str(path),
         "actions": len(actions),
+        "all_actions_graph": bundle.has_all_actions,
         "searches": searches,
         "settings": settings,
         "plans_equal": f"{equal}/{searches}",
         "max_score_diff": max_score_diff,
-        "evaluations_per_search": sum(p.stats["evaluations"] for p in rust_plans) / searches,
-        "rust_seconds": rust_wall,
+        "evaluations_per_search": evaluations / searches,
+        "rust_seconds": wall["rust"],
         "rust_model_seconds": rust_model,
-        "reference_seconds": ref_wall,
-        "raw_onnx_seconds": raw,
-        "rust_overhead_ratio": rust_wall / rust_model,
-        "reference_over_rust": ref_wall / rust_wall,
-        "rust_over_raw_onnx": rust_wall / raw,
-        "rust_evaluations_per_second": sum(p.stats["evaluations"] for p in rust_plans) / rust_wall,
+        "reference_seconds": wall["reference"],
+        "raw_onnx_seconds": wall["raw"],
+        "rust_overhead_ratio": wall["rust"] / rust_model,
+        "reference_over_rust": wall["reference"] / wall["rust"],
+        "rust_over_raw_onnx": wall["rust"] / wall["raw"],
+        "rust_evaluations_per_second": evaluations / wall["rust"],
     }
 
 

@@ -27,8 +27,16 @@ def random_observations(bundle, n: int, seed: int):
 def reference_for(bundle, model: OnnxModel, latent, mask, goal, **settings):
     table = np.asarray(bundle.schema.token_table, dtype=np.int64)
     goal_mask = bundle.schema.goal_mask(goal)
+    every = model.feasibility_all if bundle.has_all_actions else None
     return reference_plan(
-        model.feasibility, model.transition, table, latent, goal_mask, mask=mask, **settings
+        model.feasibility,
+        model.transition,
+        table,
+        latent,
+        goal_mask,
+        mask=mask,
+        feasibility_all=every,
+        **settings,
     )
 
 
@@ -51,6 +59,7 @@ def test_rust_matches_the_reference_on_50_roots(kind, fixture_bundles) -> None:
             "accept_threshold": float(rng.choice([0.3, 0.6, 0.95])),
             "exhaustive": bool(i % 2),
             "dedupe": bool(i % 3 == 0),
+            "prune": bool(i % 5),
         }
         mask = None if masks is None else masks[i]
         ours = planner.plan(obs[i], goal, mask=mask, **settings)

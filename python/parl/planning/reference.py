@@ -88,8 +88,13 @@ def reference_plan(
     exhaustive: bool = False,
     dedupe: bool = False,
     prune: bool = True,
+    feasibility_all: Callable[[np.ndarray, np.ndarray | None], np.ndarray] | None = None,
 ) -> ReferenceResult:
-    """Plan from one root latent; ``goal[i]`` says whether action ``i`` satisfies the goal."""
+    """Plan from one root latent; ``goal[i]`` says whether action ``i`` satisfies the goal.
+
+    With ``feasibility_all`` (a bundle's all-actions graph: latents, masks -> ``[n, actions]``)
+    a pair's feasibility is its node's row at the action, as the Rust search scores such a
+    bundle; the search is otherwise the same."""
     num_actions = len(token_table)
     beam = [(np.float32(1.0), [], [], latent)]  # (score, actions, step scores, latent)
     finished: list[tuple[np.float32, list[int], list[float]]] = []
@@ -103,7 +108,14 @@ def reference_plan(
         latents = np.stack([beam[b][3] for b, _ in pairs]).astype(np.float32)
         actions = token_table[[a for _, a in pairs]]
         masks = None if mask is None else np.repeat(mask[None], len(pairs), axis=0)
-        feas = _probabilities(_chunked(feasibility, latents, actions, masks, max_batch), pairs)
+        if feasibility_all is None:
+            raw = _chunked(feasibility, latents, actions, masks, max_batch)
+        else:
+            nodes = np.stack([node[3] for node in beam]).astype(np.float32)
+            node_masks = None if mask is None else np.repeat(mask[None], len(beam), axis=0)
+            rows = feasibility_all(nodes, node_masks)
+            raw = np.asarray([rows[b, a] for b, a in pairs], np.float32)
+        feas = _probabilities(raw, pairs)
         evaluations += len(pairs)
         last = depth == horizon
         if not last:  # eager: every child rolled forward before pruning

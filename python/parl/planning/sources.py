@@ -156,6 +156,9 @@ class BundleSource:
             latent,
             goal_mask,
             exclude=tuple(index[a] for a in exclude),
+            feasibility_all=self._model.feasibility_all
+            if self.planner.bundle.has_all_actions
+            else None,
             **self.settings.as_dict(),
         )
         return {
