@@ -1,7 +1,9 @@
 //! Search throughput at beam 32, horizon 6 (full depth), over 24 and 360 actions:
 //! (a) with a near-zero-cost model, which measures the search's own overhead;
 //! (b) with the ONNX fixture bundles (`python tests/fixtures/make_bundles.py target/fixtures`),
-//!     loading ONNX Runtime from `PARL_ORT_DYLIB` (an absolute path to `libonnxruntime.so*`).
+//!     loading ONNX Runtime from `PARL_ORT_DYLIB` (an absolute path to `libonnxruntime.so*`),
+//!     full depth with the all-actions feasibility graph and pair by pair, and an early-stopping
+//!     search with and without exact pruning.
 //!     Without both, (b) is skipped with a message.
 
 use std::path::PathBuf;
@@ -9,7 +11,7 @@ use std::time::Duration;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use parl_core::testing::{ZeroCost, babyai_schema, kitchen_schema};
-use parl_core::{ActionSchema, Model, Query, SearchConfig, plan};
+use parl_core::{ActionSchema, Model, PairBatch, Query, Result, SearchConfig, plan};
 
 fn config() -> SearchConfig {
     SearchConfig {
@@ -24,6 +26,24 @@ fn config() -> SearchConfig {
     }
 }
 
+/// A model's per-pair graphs only (its all-actions graph hidden).
+struct PairsOnly<'a>(&'a dyn Model);
+
+impl Model for PairsOnly<'_> {
+    fn latent_len(&self) -> usize {
+        self.0.latent_len()
+    }
+    fn mask_len(&self) -> usize {
+        self.0.mask_len()
+    }
+    fn feasibility(&self, b: &PairBatch<'_>) -> Result<Vec<f32>> {
+        self.0.feasibility(b)
+    }
+    fn transition(&self, b: &PairBatch<'_>) -> Result<Vec<f32>> {
+        self.0.transition(b)
+    }
+}
+
 fn bench_model(
     c: &mut Criterion,
     name: &str,
@@ -31,6 +51,7 @@ fn bench_model(
     schema: &ActionSchema,
     mask: &[bool],
     latent: &[f32],
+    cfg: &SearchConfig,
 ) {
     let mut goal = vec![false; schema.num_actions()];
     goal[schema.num_actions() - 1] = true;
@@ -40,8 +61,7 @@ fn bench_model(
         goal: &goal,
         exclude: &[],
     };
-    let cfg = config();
-    let first = plan(model, schema.token_table(), &cfg, q).expect("search runs");
+    let first = plan(model, schema.token_table(), cfg, q).expect("search runs");
     eprintln!(
         "{name}: {} evaluations, {} transitions, total {:.4} s, model {:.4} s, total/model {:.4}",
         first.stats.evaluations,
@@ -53,7 +73,7 @@ fn bench_model(
     let mut group = c.benchmark_group("search");
     group.throughput(Throughput::Elements(first.stats.evaluations));
     group.bench_function(name, |b| {
-        b.iter(|| plan(model, schema.token_table(), &cfg, q).unwrap())
+        b.iter(|| plan(model, schema.token_table(), cfg, q).unwrap())
     });
     group.finish();
 }
@@ -65,7 +85,7 @@ fn zero_cost(c: &mut Criterion) {
         ("zero-cost/24", babyai_schema()),
         ("zero-cost/360", kitchen_schema()),
     ] {
-        bench_model(c, name, &model, &schema, &[], &latent);
+        bench_model(c, name, &model, &schema, &[], &latent, &config());
     }
 }
 
@@ -98,7 +118,20 @@ fn onnx(c: &mut Criterion) {
         let mask = vec![true; model.mask_len()];
         let latent = model.encode(&obs, &mask, 1).expect("encoder runs");
         let schema = model.schema().clone();
-        bench_model(c, name, &model, &schema, &mask, &latent);
+        bench_model(c, name, &model, &schema, &mask, &latent, &config());
+        let pairs = PairsOnly(&model);
+        let per_pair = format!("{name} per pair");
+        bench_model(c, &per_pair, &pairs, &schema, &mask, &latent, &config());
+        for prune in [true, false] {
+            let early = SearchConfig {
+                exhaustive: false,
+                accept_threshold: 0.99,
+                prune,
+                ..config()
+            };
+            let label = format!("{name} early, prune {prune}");
+            bench_model(c, &label, &model, &schema, &mask, &latent, &early);
+        }
     }
 }
 
