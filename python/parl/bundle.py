@@ -30,6 +30,11 @@ GRAPHS = ("encoder", "feasibility", "transition")
 #: Graphs a bundle may have besides :data:`GRAPHS` (format 2).
 OPTIONAL_GRAPHS = ("feasibility_all",)
 
+#: How far the latent range an export declares reaches beyond the latents it saw: the observed
+#: ``[lo, hi]`` (0 included) scaled by this factor about 0, plus :data:`LATENT_RANGE_MARGIN`.
+LATENT_RANGE_SCALE = 4.0
+LATENT_RANGE_MARGIN = 1.0
+
 
 def graph_io(num_objects: int | None) -> dict[str, dict[str, list[str]]]:
     """The input and output names each graph must have (the contract of DESIGN.md)."""
@@ -76,10 +81,13 @@ def write_manifest(
     parity: dict[str, Any] | None = None,
     search: dict[str, Any] | None = None,
     supervision: dict[str, Any] | None = None,
+    input_range: dict[str, Any] | None = None,
     all_actions: bool = True,
 ) -> Path:
     """Write ``manifest.json`` atomically beside the ``.onnx`` files (format 2 with the
-    all-actions feasibility graph, format 1 without)."""
+    all-actions feasibility graph, format 1 without). ``input_range`` (``{"observation": [lo,
+    hi], "latent": [lo, hi]}``, either optional) bounds the inputs the planner accepts (see
+    :func:`latent_range`)."""
     directory = Path(directory)
     io = graph_io(num_objects)
     graphs = GRAPHS + (OPTIONAL_GRAPHS if all_actions else ())
@@ -100,7 +108,25 @@ def write_manifest(
         manifest["search"] = search
     if supervision is not None:
         manifest["supervision"] = supervision
+    if input_range is not None:
+        manifest["input_range"] = {k: [float(v[0]), float(v[1])] for k, v in input_range.items()}
     return _write_json(directory / "manifest.json", manifest)
+
+
+def latent_range(latents: Any) -> list[float]:
+    """The latent range an export declares from the latents it computed: their ``[lo, hi]``
+    with 0 included, scaled by :data:`LATENT_RANGE_SCALE` about 0 and widened by
+    :data:`LATENT_RANGE_MARGIN`, so that latents the model rolls from real states stay inside."""
+    import numpy as np
+
+    values = np.asarray(latents, dtype=np.float64)
+    if not np.isfinite(values).all():
+        raise BundleError("the encoder gave non-finite latents on the export's held-out samples")
+    lo, hi = min(float(values.min()), 0.0), max(float(values.max()), 0.0)
+    return [
+        LATENT_RANGE_SCALE * lo - LATENT_RANGE_MARGIN,
+        LATENT_RANGE_SCALE * hi + LATENT_RANGE_MARGIN,
+    ]
 
 
 def update_manifest(directory: str | Path, **entries: Any) -> Path:

@@ -5,7 +5,9 @@ The all-actions feasibility graph (format 2) is built from the feasibility modul
 else the per-pair module applied to every (latent, action) pair inside the graph. Each graph gets
 the contract's input and output names and a dynamic batch axis. After export the ONNX graphs are
 run on held-out inputs and compared with torch; the largest absolute difference of each graph
-goes in the manifest, and the export fails above ``tolerance``.
+goes in the manifest, and the export fails above ``tolerance``. The manifest's ``input_range``
+declares the observation range the caller gives and a latent range widened from the held-out
+latents (:func:`parl.bundle.latent_range`).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 import torch
 
 from parl.actions import ActionSchema
-from parl.bundle import graph_io, load_bundle, write_manifest
+from parl.bundle import graph_io, latent_range, load_bundle, write_manifest
 from parl.errors import BundleError
 from parl.supervision import declare
 
@@ -75,11 +77,15 @@ def export_bundle(
     data: dict[str, Any] | None = None,
     tolerance: float = 1e-4,
     seed: int = 0,
+    observation_range: tuple[float, float] | None = None,
 ) -> Path:
     """Write ``directory`` as a bundle of the three modules and return its path.
 
     ``example_observations`` (at least 2, so that no dimension is frozen at 1) are the held-out
     states the parity check runs on; each is paired with random actions of the schema.
+    ``observation_range`` (``(lo, hi)``, from the observation encoding) is the range every
+    observation value must lie in; without it the planner only requires finite values of bounded
+    magnitude.
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -99,6 +105,12 @@ def export_bundle(
         feas = feasibility(latents, *extra, actions)
         nxt = transition(latents, *extra, actions)
     latent_shape = tuple(latents.shape[1:])
+    input_range = {"latent": latent_range(latents.numpy())}
+    if observation_range is not None:
+        lo, hi = (float(v) for v in observation_range)
+        if not lo <= hi:
+            raise BundleError(f"observation_range {observation_range} has lo > hi")
+        input_range["observation"] = [lo, hi]
 
     _export(encoder, (obs, *extra), directory / "encoder.onnx", io["encoder"]["inputs"], "latent")
     pair_args = (latents, *extra, actions)
@@ -147,6 +159,7 @@ def export_bundle(
         "num_objects": num_objects,
         "training": training,
         "data": data,
+        "input_range": input_range,
     }
     if training and "config" in training:
         fields["supervision"] = declare(training["config"])

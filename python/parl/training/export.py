@@ -66,6 +66,7 @@ def export_checkpoint(
     from parl.envs.babyai import OBS_SHAPE
     from parl.envs.babyai.observation import cell_values
     from parl.models.export import export_bundle
+    from parl.models.grid import CHANNEL_SIZES
 
     ckpt = load_checkpoint(checkpoint)
     model, schema = model_from_checkpoint(ckpt, str(checkpoint))
@@ -104,4 +105,6 @@ def export_checkpoint(
         domain="babyai",
         training=training,
         data=ckpt.get("data"),
+        # Observation values are indices into the encoder's tables (type, colour, state, ...).
+        observation_range=(0.0, float(max(CHANNEL_SIZES) - 1)),
     )
