@@ -3,9 +3,11 @@
 //! An [`ActionSchema`] enumerates the abstract action space; a [`Model`] scores (latent, action)
 //! pairs for feasibility and rolls latents forward; [`plan`] and [`plan_batch`] run the
 //! min-feasibility beam search. With the `onnx` feature, [`onnx::OnnxModel`] runs a trained
-//! bundle's graphs in ONNX Runtime.
+//! bundle's graphs in ONNX Runtime; [`manifest::read_manifest`] reads and validates a bundle's
+//! manifest.
 
 pub mod error;
+pub mod manifest;
 pub mod model;
 #[cfg(feature = "onnx")]
 pub mod onnx;

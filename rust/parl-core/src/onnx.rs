@@ -2,7 +2,8 @@
 //!
 //! ONNX Runtime is loaded at run time from an absolute path (the `onnxruntime` Python wheel ships
 //! `capi/libonnxruntime.so.*`); nothing is downloaded or linked at build time. Loading a bundle
-//! checks every graph's input and output names, dtypes and shapes against the manifest.
+//! reads the manifest with [`read_manifest`] (containment, size caps, field types) and checks every
+//! graph's input and output names, dtypes and shapes against it.
 
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
@@ -11,17 +12,23 @@ use ort::environment::Environment;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::{TensorElementType, TensorRef, ValueType};
-use serde::Deserialize;
 
 use crate::error::{Error, Result};
+use crate::manifest::check_inputs;
+pub use crate::manifest::{BUNDLE_FORMAT, BUNDLE_FORMATS, GraphIo, Manifest, read_manifest};
 use crate::model::{Model, PairBatch, StateBatch};
 use crate::schema::ActionSchema;
 
-/// The bundle format this crate writes about and reads (2: with the all-actions feasibility graph).
-pub const BUNDLE_FORMAT: &str = "parl-bundle/2";
+/// Most intra-op threads a session may ask for, whatever the machine.
+pub const MAX_THREADS: usize = 64;
 
-/// Every bundle format this crate reads (format 1 has no all-actions feasibility graph).
-pub const BUNDLE_FORMATS: [&str; 2] = ["parl-bundle/1", BUNDLE_FORMAT];
+/// Most intra-op threads a session may ask for here: the CPUs this process may use (as the
+/// standard library counts them, cgroup quotas and affinity included), at most [`MAX_THREADS`].
+pub fn max_threads() -> usize {
+    std::thread::available_parallelism()
+        .map_or(1, usize::from)
+        .min(MAX_THREADS)
+}
 
 static RUNTIME: OnceLock<std::result::Result<(PathBuf, Environment), String>> = OnceLock::new();
 
@@ -62,45 +69,26 @@ fn environment() -> Result<&'static Environment> {
     }
 }
 
-#[derive(Debug, Clone, Deserialize)]
-struct GraphIo {
-    file: String,
-    inputs: Vec<String>,
-    outputs: Vec<String>,
-}
-
-#[derive(Debug, Clone, Deserialize)]
-struct Graphs {
-    encoder: GraphIo,
-    feasibility: GraphIo,
-    transition: GraphIo,
-    /// Format 2: every action's feasibility per latent in one call.
-    feasibility_all: Option<GraphIo>,
-}
-
-/// The fields of `manifest.json` that the planner needs.
-#[derive(Debug, Clone, Deserialize)]
-pub struct Manifest {
-    /// Format version, one of [`BUNDLE_FORMATS`].
-    pub format: String,
-    /// The domain the model was trained on (`babyai`, `kitchen`, ...).
-    pub domain: String,
-    /// The action schema (JSON).
-    pub schema: serde_json::Value,
-    /// Shape of one observation.
-    pub observation_shape: Vec<usize>,
-    /// Shape of one latent state.
-    pub latent_shape: Vec<usize>,
-    /// Objects per observation for object-centric models (the object-mask length), else none.
-    pub num_objects: Option<usize>,
-    graphs: Graphs,
-}
-
 /// Session settings.
 #[derive(Debug, Clone)]
 pub struct SessionOptions {
-    /// Intra-op threads per graph (0 = ONNX Runtime's default).
+    /// Intra-op threads per graph (0 = ONNX Runtime's default), at most [`max_threads`].
     pub threads: usize,
+}
+
+impl SessionOptions {
+    /// Reject a thread count above what this machine offers ([`max_threads`]).
+    pub fn validate(&self) -> Result<()> {
+        let max = max_threads();
+        if self.threads > max {
+            return Err(Error::Input(format!(
+                "threads must be at most {max} (the CPUs available here, capped at {MAX_THREADS}), \
+                 got {}",
+                self.threads
+            )));
+        }
+        Ok(())
+    }
 }
 
 impl Default for SessionOptions {
@@ -129,41 +117,13 @@ fn product(shape: &[usize]) -> usize {
 impl OnnxModel {
     /// Load and validate the bundle in `dir`.
     pub fn load(dir: &Path, options: &SessionOptions) -> Result<Self> {
+        options.validate()?;
         let env = environment()?;
-        let path = dir.join("manifest.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| {
-            Error::Bundle(format!(
-                "cannot read the bundle manifest {}: {e}",
-                path.display()
-            ))
-        })?;
-        let manifest: Manifest = serde_json::from_str(&text).map_err(|e| {
-            Error::Bundle(format!(
-                "{} is not a valid bundle manifest: {e}",
-                path.display()
-            ))
-        })?;
-        if !BUNDLE_FORMATS.contains(&manifest.format.as_str()) {
-            return Err(Error::Bundle(format!(
-                "bundle format {:?}; this version of parl reads {BUNDLE_FORMATS:?}",
-                manifest.format
-            )));
-        }
-        if manifest.format == BUNDLE_FORMATS[0] && manifest.graphs.feasibility_all.is_some() {
-            return Err(Error::Bundle(format!(
-                "a {:?} bundle has no feasibility_all graph; its manifest names one",
-                manifest.format
-            )));
-        }
+        let manifest = read_manifest(dir)?;
         let schema = ActionSchema::from_value(&manifest.schema)?;
         let open = |io: &GraphIo| -> Result<Session> {
-            let file = dir.join(&io.file);
-            if !file.is_file() {
-                return Err(Error::Bundle(format!(
-                    "the bundle has no {} (named in its manifest)",
-                    file.display()
-                )));
-            }
+            // Resolved by `read_manifest`: inside the bundle directory and under the size cap.
+            let file = &io.path;
             let fail = |e: String| Error::Bundle(format!("cannot load {}: {e}", file.display()));
             let mut builder = Session::builder(env).map_err(|e| fail(e.to_string()))?;
             builder = builder
@@ -174,7 +134,7 @@ impl OnnxModel {
                 .with_intra_op_spinning(false)
                 .map_err(|e| fail(e.to_string()))?;
             builder
-                .commit_from_file(&file)
+                .commit_from_file(file)
                 .map_err(|e| fail(e.to_string()))
         };
         let encoder = open(&manifest.graphs.encoder)?;
@@ -260,7 +220,21 @@ impl OnnxModel {
         self.observation_len
     }
 
-    /// Encode `n` observations (and their object masks) into latents.
+    /// Check latents given directly (to plan from): finite and inside the bundle's
+    /// `input_range.latent`, else (without one) at most [`crate::manifest::INPUT_ABS_CAP`] in
+    /// magnitude. Latents rolled by the search itself are not checked.
+    pub fn check_latents(&self, latents: &[f32]) -> Result<()> {
+        check_inputs(
+            "latent",
+            latents,
+            &self.manifest.latent_shape,
+            self.manifest.input_range.latent,
+        )
+    }
+
+    /// Encode `n` observations (and their object masks) into latents. Every observation value
+    /// must be finite and inside the bundle's `input_range.observation` (without one, at most
+    /// [`crate::manifest::INPUT_ABS_CAP`] in magnitude).
     pub fn encode(&self, observations: &[f32], masks: &[bool], n: usize) -> Result<Vec<f32>> {
         if observations.len() != n * self.observation_len || masks.len() != n * self.mask_len {
             return Err(Error::Input(format!(
@@ -271,6 +245,12 @@ impl OnnxModel {
                 masks.len()
             )));
         }
+        check_inputs(
+            "observation",
+            observations,
+            &self.manifest.observation_shape,
+            self.manifest.input_range.observation,
+        )?;
         let mut shape = vec![n];
         shape.extend(&self.manifest.observation_shape);
         let mut session = self.encoder.lock().map_err(|_| poisoned())?;

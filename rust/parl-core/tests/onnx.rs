@@ -163,3 +163,42 @@ fn the_all_actions_graph_gives_the_per_pair_plans() {
         }
     }
 }
+
+#[test]
+fn garbage_inputs_and_thread_counts_are_input_errors() {
+    use parl_core::onnx::{MAX_THREADS, max_threads};
+    let Some(root) = setup() else { return };
+    let too_many = SessionOptions { threads: 1_000_000 };
+    match OnnxModel::load(&root.join("grid"), &too_many) {
+        Err(Error::Input(msg)) => assert!(msg.contains("threads must be at most"), "{msg}"),
+        other => panic!("expected an input error, got {:?}", other.err()),
+    }
+    assert!(max_threads() >= 1 && max_threads() <= MAX_THREADS);
+    let model = OnnxModel::load(&root.join("grid"), &SessionOptions::default()).unwrap();
+    let n = model.observation_len();
+    let range = model.manifest().input_range;
+    assert!(
+        range.observation.is_some() && range.latent.is_some(),
+        "{range:?}"
+    );
+    for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 1e30, -1.0] {
+        let mut obs = vec![0.0; 2 * n];
+        obs[n + 7] = bad;
+        match model.encode(&obs, &[], 2) {
+            Err(Error::Input(msg)) => {
+                assert!(
+                    msg.contains("observation 1 has") && msg.contains("[0, 1, 3]"),
+                    "{msg}"
+                )
+            }
+            other => panic!("expected an input error for {bad}, got {other:?}"),
+        }
+    }
+    let latents = model.encode(&vec![1.0; n], &[], 1).unwrap();
+    assert!(model.check_latents(&latents).is_ok());
+    let mut far = latents.clone();
+    far[3] = 1e30;
+    assert!(
+        matches!(model.check_latents(&far), Err(Error::Input(msg)) if msg.contains("latent 0"))
+    );
+}
