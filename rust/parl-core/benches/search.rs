@@ -23,6 +23,7 @@ fn config() -> SearchConfig {
         exhaustive: true,
         dedupe: false,
         prune: true,
+        memory_budget_mb: parl_core::DEFAULT_MEMORY_BUDGET_MB,
     }
 }
 

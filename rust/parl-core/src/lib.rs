@@ -18,4 +18,6 @@ pub mod testing;
 pub use error::{Error, Result};
 pub use model::{Model, PairBatch, StateBatch};
 pub use schema::{ActionSchema, GoalPattern};
-pub use search::{Plan, Query, SearchConfig, Stats, plan, plan_batch};
+pub use search::{
+    DEFAULT_MEMORY_BUDGET_MB, Plan, Query, SearchConfig, Stats, estimate_memory, plan, plan_batch,
+};

@@ -50,7 +50,13 @@ pub struct SearchConfig {
     /// Drop children that score at most the best finished plan before they are rolled forward
     /// (exact: plans are unchanged; off only to measure what it saves).
     pub prune: bool,
+    /// Most MiB a call may need by [`estimate_memory`]; a search estimated above it is refused
+    /// before it allocates ([`DEFAULT_MEMORY_BUDGET_MB`] by default).
+    pub memory_budget_mb: usize,
 }
+
+/// The default of [`SearchConfig::memory_budget_mb`]: 4 GiB.
+pub const DEFAULT_MEMORY_BUDGET_MB: usize = 4096;
 
 impl Default for SearchConfig {
     fn default() -> Self {
@@ -63,6 +69,7 @@ impl Default for SearchConfig {
             exhaustive: false,
             dedupe: false,
             prune: true,
+            memory_budget_mb: DEFAULT_MEMORY_BUDGET_MB,
         }
     }
 }
@@ -89,6 +96,11 @@ impl SearchConfig {
                 "accept_threshold must be in [0, 1], got {}",
                 self.accept_threshold
             )));
+        }
+        if self.memory_budget_mb == 0 {
+            return Err(Error::Input(
+                "memory_budget_mb must be at least 1, got 0".into(),
+            ));
         }
         Ok(())
     }
@@ -332,6 +344,7 @@ pub fn plan_batch(
     }
     let k = token_table.len() / num_actions.max(1);
     let (latent_len, mask_len) = (model.latent_len(), model.mask_len());
+    check_memory(config, queries.len(), num_actions, latent_len, mask_len, k)?;
     for (i, q) in queries.iter().enumerate() {
         check_query(q, i, latent_len, mask_len, num_actions)?;
     }
@@ -710,4 +723,73 @@ impl Batcher {
         }
         Ok(out)
     }
+}
+
+/// Bytes a [`plan_batch`] call may hold at once, estimated from the settings before anything is
+/// allocated, for `roots` searches over `num_actions` actions of `tokens` ids with latents of
+/// `latent_len` floats and masks of `mask_len` booleans.
+///
+/// A depth keeps at most `w = min(beam_width, num_actions^(horizon - 1))` nodes per root (no depth
+/// can hold more distinct children than that). Per root the estimate counts the beam's latents
+/// and the rolled latents of the next beam (`2 w latent_len` floats), one depth's (node, action)
+/// pairs with their feasibilities and ranking entries (`w num_actions` x 32 bytes), the nodes kept
+/// over all depths (`horizon w` x 20 bytes) and, with `dedupe`, their feasibility signatures;
+/// shared by all roots, one model batch's inputs (latents, masks, tokens) and one transition
+/// call's output. What the model allocates inside a call (its activations) is not counted: keep
+/// `max_batch` and `transition_batch` modest for large graphs.
+pub fn estimate_memory(
+    config: &SearchConfig,
+    roots: usize,
+    num_actions: usize,
+    latent_len: usize,
+    mask_len: usize,
+    tokens: usize,
+) -> f64 {
+    let a = num_actions.max(1) as f64;
+    let exponent = config.horizon.saturating_sub(1).min(i32::MAX as usize) as i32;
+    let w = (config.beam_width as f64).min(a.powi(exponent)).max(1.0);
+    let (l, h, n) = (latent_len as f64, config.horizon as f64, roots as f64);
+    let latents = 2.0 * w * l * 4.0;
+    let pairs = w * a * 32.0;
+    let nodes = h * w * 20.0;
+    let signatures = if config.dedupe {
+        h * w * (8.0 * (a / 64.0).ceil() + 64.0)
+    } else {
+        0.0
+    };
+    let per_root = latents + pairs + nodes + signatures;
+    let batch = (config.max_batch.max(config.transition_batch) as f64).min(n * w * a);
+    let batch_inputs = batch * (l * 4.0 + mask_len as f64 + tokens as f64 * 8.0);
+    let transition_output = (config.transition_batch as f64).min(n * w) * l * 4.0;
+    n * per_root + batch_inputs + transition_output
+}
+
+/// Refuse a search whose [`estimate_memory`] exceeds `config.memory_budget_mb`, with the figure.
+fn check_memory(
+    config: &SearchConfig,
+    roots: usize,
+    num_actions: usize,
+    latent_len: usize,
+    mask_len: usize,
+    tokens: usize,
+) -> Result<()> {
+    let bytes = estimate_memory(config, roots, num_actions, latent_len, mask_len, tokens);
+    let mib = bytes / (1024.0 * 1024.0);
+    if mib > config.memory_budget_mb as f64 {
+        return Err(Error::Input(format!(
+            "this search would need about {} (beam_width {} x {num_actions} actions x latents of \
+             {latent_len} values, horizon {}, {roots} root{}), over the memory budget of {} MiB; \
+             lower beam_width, horizon or the number of roots, or raise memory_budget_mb",
+            if mib >= 1024.0 {
+                format!("{:.1} GiB", mib / 1024.0)
+            } else {
+                format!("{mib:.0} MiB")
+            },
+            config.beam_width,
+            config.horizon,
+            if roots == 1 { "" } else { "s" },
+            config.memory_budget_mb
+        )));
+    }
+    Ok(())
 }

@@ -497,3 +497,82 @@ fn all_actions_rows_give_the_per_pair_plans() {
         }
     }
 }
+
+#[test]
+fn a_search_over_the_memory_budget_is_refused_before_it_allocates() {
+    use parl_core::estimate_memory;
+    let schema = babyai_schema();
+    let a = schema.num_actions();
+    // A shipped-size latent (13 x 13 x 32 floats) and a beam of a million at horizon 5: over 13
+    // GiB if it ran; refused with the figure, at once.
+    let model = ZeroCost {
+        latent_len: 13 * 13 * 32,
+    };
+    let root = vec![0.0; model.latent_len];
+    let goal = schema
+        .goal_mask(&GoalPattern::new("open", &[&["red", "door"]]))
+        .unwrap();
+    let q = Query {
+        latent: &root,
+        mask: &[],
+        goal: &goal,
+        exclude: &[],
+    };
+    let huge = SearchConfig {
+        beam_width: 1_000_000,
+        horizon: 5,
+        exhaustive: true,
+        ..SearchConfig::default()
+    };
+    let bytes = estimate_memory(&huge, 1, a, model.latent_len, 0, schema.max_tokens());
+    assert!(bytes > 4096.0 * 1024.0 * 1024.0, "{bytes}");
+    let t = std::time::Instant::now();
+    match plan(&model, schema.token_table(), &huge, q) {
+        Err(Error::Input(msg)) => {
+            assert!(
+                msg.contains("GiB") && msg.contains("memory budget of 4096 MiB"),
+                "{msg}"
+            );
+            assert!(msg.contains("beam_width 1000000"), "{msg}");
+        }
+        other => panic!("expected an input error, got {other:?}"),
+    }
+    assert!(t.elapsed().as_secs_f64() < 1.0);
+    // The beam is bounded by what the action space can fill: a short horizon needs little.
+    let short = SearchConfig {
+        horizon: 2,
+        ..huge.clone()
+    };
+    let needed = estimate_memory(&short, 1, a, model.latent_len, 0, schema.max_tokens());
+    assert!(needed < 64.0 * 1024.0 * 1024.0, "{needed}");
+    assert!(plan(&model, schema.token_table(), &short, q).is_ok());
+    // A budget is configurable: a tight one refuses an ordinary search, a zero one is invalid.
+    let tight = SearchConfig {
+        memory_budget_mb: 1,
+        beam_width: 4096,
+        horizon: 8,
+        ..SearchConfig::default()
+    };
+    assert!(matches!(
+        plan(&model, schema.token_table(), &tight, q),
+        Err(Error::Input(msg)) if msg.contains("memory budget of 1 MiB")
+    ));
+    let zero = SearchConfig {
+        memory_budget_mb: 0,
+        ..SearchConfig::default()
+    };
+    assert!(matches!(
+        plan(&model, schema.token_table(), &zero, q),
+        Err(Error::Input(msg)) if msg.contains("memory_budget_mb")
+    ));
+    // The default settings fit many roots with room to spare.
+    let default = estimate_memory(
+        &SearchConfig::default(),
+        1000,
+        a,
+        model.latent_len,
+        0,
+        schema.max_tokens(),
+    );
+    assert!(default < 1024.0 * 1024.0 * 1024.0, "{default}");
+}

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use parl_core::onnx::{OnnxModel, SessionOptions, init_runtime as core_init};
-use parl_core::{Error, GoalPattern, Model, Query, SearchConfig};
+use parl_core::{DEFAULT_MEMORY_BUDGET_MB, Error, GoalPattern, Model, Query, SearchConfig};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyType};
 
@@ -80,6 +80,7 @@ impl From<Settings> for SearchConfig {
             exhaustive: s.exhaustive,
             dedupe: s.dedupe,
             prune: s.prune,
+            memory_budget_mb: DEFAULT_MEMORY_BUDGET_MB,
         }
     }
 }
