@@ -55,34 +55,133 @@ fn _panic_for_tests(py: Python<'_>) -> PyResult<()> {
     guarded(|| -> Result<(), Error> { panic!("deliberate test panic") }).map_err(|e| to_py(py, e))
 }
 
-/// The search settings of one call.
-#[derive(FromPyObject)]
-#[pyo3(from_item_all)]
-struct Settings {
-    beam_width: usize,
-    horizon: usize,
-    max_batch: usize,
-    transition_batch: usize,
-    accept_threshold: f32,
-    exhaustive: bool,
-    dedupe: bool,
-    prune: bool,
+/// Read and validate the manifest of the bundle in `bundle_dir` (containment, size caps, field
+/// types; no graph is opened) and return its JSON text.
+#[pyfunction]
+fn read_manifest(py: Python<'_>, bundle_dir: &str) -> PyResult<String> {
+    let dir = Path::new(bundle_dir).to_path_buf();
+    py.detach(|| guarded(|| parl_core::manifest::read_manifest(&dir).map(|m| m.text)))
+        .map_err(|e| to_py(py, e))
 }
 
-impl From<Settings> for SearchConfig {
-    fn from(s: Settings) -> Self {
-        SearchConfig {
-            beam_width: s.beam_width,
-            horizon: s.horizon,
-            max_batch: s.max_batch,
-            transition_batch: s.transition_batch,
-            accept_threshold: s.accept_threshold,
-            exhaustive: s.exhaustive,
-            dedupe: s.dedupe,
-            prune: s.prune,
-            memory_budget_mb: DEFAULT_MEMORY_BUDGET_MB,
-        }
+/// Most inference threads a planner may use on this machine.
+#[pyfunction]
+fn max_threads() -> usize {
+    parl_core::onnx::max_threads()
+}
+
+/// One integer setting from `settings`, at least `min`, else an input error naming it.
+fn count(settings: &Bound<'_, PyDict>, name: &str, min: usize) -> Result<usize, Error> {
+    let bad = || {
+        Error::Input(format!(
+            "search setting {name} must be an integer of at least {min}"
+        ))
+    };
+    let value = settings
+        .get_item(name)
+        .map_err(|_| bad())?
+        .ok_or_else(|| Error::Input(format!("search setting {name} is missing")))?;
+    if value.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(bad());
     }
+    match value.extract::<usize>() {
+        Ok(v) if v >= min => Ok(v),
+        _ => Err(Error::Input(format!(
+            "search setting {name} must be an integer of at least {min}, got {}",
+            value.repr().map_or_else(|_| "?".into(), |r| r.to_string())
+        ))),
+    }
+}
+
+fn flag(settings: &Bound<'_, PyDict>, name: &str) -> Result<bool, Error> {
+    let value = settings
+        .get_item(name)
+        .ok()
+        .flatten()
+        .ok_or_else(|| Error::Input(format!("search setting {name} is missing")))?;
+    if !value.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(Error::Input(format!(
+            "search setting {name} must be true or false"
+        )));
+    }
+    value
+        .extract::<bool>()
+        .map_err(|_| Error::Input(format!("search setting {name} must be true or false")))
+}
+
+/// The search settings of one call, from a dict of every field (`memory_budget_mb` optional),
+/// each checked with an input error naming the field.
+fn settings_from(settings: &Bound<'_, PyDict>) -> Result<SearchConfig, Error> {
+    let threshold = settings
+        .get_item("accept_threshold")
+        .ok()
+        .flatten()
+        .filter(|v| !v.is_instance_of::<pyo3::types::PyBool>())
+        .and_then(|v| v.extract::<f64>().ok())
+        .filter(|t| (0.0..=1.0).contains(t))
+        .ok_or_else(|| Error::Input("search setting accept_threshold must be in [0, 1]".into()))?;
+    let budget = if settings
+        .get_item("memory_budget_mb")
+        .ok()
+        .flatten()
+        .is_some()
+    {
+        count(settings, "memory_budget_mb", 1)?
+    } else {
+        DEFAULT_MEMORY_BUDGET_MB
+    };
+    Ok(SearchConfig {
+        beam_width: count(settings, "beam_width", 1)?,
+        horizon: count(settings, "horizon", 1)?,
+        max_batch: count(settings, "max_batch", 1)?,
+        transition_batch: count(settings, "transition_batch", 1)?,
+        accept_threshold: threshold as f32,
+        exhaustive: flag(settings, "exhaustive")?,
+        dedupe: flag(settings, "dedupe")?,
+        prune: flag(settings, "prune")?,
+        memory_budget_mb: budget,
+    })
+}
+
+/// A goal pattern as Python passes it: `(verb, [[concept, ...], ...])`.
+type Goal = (String, Vec<Vec<String>>);
+
+/// Goals `[(verb, [[concept, ...], ...]), ...]`, else an input error.
+fn goals_from(goals: &Bound<'_, PyAny>) -> Result<Vec<Goal>, Error> {
+    goals.extract().map_err(|_| {
+        Error::Input(
+            "goals must be a list of (verb, [[concept, ...], ...]) pairs, one per root".into(),
+        )
+    })
+}
+
+/// Excluded first actions, one list per root, each an action index of the schema.
+fn excludes_from(
+    excludes: &Bound<'_, PyAny>,
+    num_actions: usize,
+) -> Result<Vec<Vec<usize>>, Error> {
+    let lists: Vec<Vec<i64>> = excludes.extract().map_err(|_| {
+        Error::Input("excludes must be a list of lists of action indices, one per root".into())
+    })?;
+    lists
+        .into_iter()
+        .enumerate()
+        .map(|(root, list)| {
+            list.into_iter()
+                .map(|a| {
+                    usize::try_from(a)
+                        .ok()
+                        .filter(|&a| a < num_actions)
+                        .ok_or_else(|| {
+                            Error::Input(format!(
+                                "root {root}: excluded action {a} is not an action index \
+                                 (0..{num_actions})"
+                            ))
+                        })
+                })
+                .collect()
+        })
+        .collect()
 }
 
 /// A planner over one bundle. Thread-safe: searches from several threads share its sessions.
@@ -120,7 +219,7 @@ fn plan_dict<'py>(
 }
 
 impl Planner {
-    fn goal_masks(&self, goals: &[(String, Vec<Vec<String>>)]) -> Result<Vec<Vec<bool>>, Error> {
+    fn goal_masks(&self, goals: &[Goal]) -> Result<Vec<Vec<bool>>, Error> {
         goals
             .iter()
             .map(|(verb, args)| {
@@ -171,14 +270,26 @@ fn check_rows(what: &str, rows: usize, expected: usize) -> Result<(), Error> {
 #[pymethods]
 impl Planner {
     #[new]
-    #[pyo3(signature = (bundle_dir, threads = 1))]
-    fn new(py: Python<'_>, bundle_dir: &str, threads: usize) -> PyResult<Self> {
+    #[pyo3(signature = (bundle_dir, threads = None))]
+    fn new(py: Python<'_>, bundle_dir: &str, threads: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
         let dir = Path::new(bundle_dir).to_path_buf();
+        let threads = threads
+            .map_or(Some(1), |t| {
+                t.extract::<i64>()
+                    .ok()
+                    .filter(|_| !t.is_instance_of::<pyo3::types::PyBool>())
+            })
+            .and_then(|t| usize::try_from(t).ok())
+            .ok_or_else(|| {
+                to_py(
+                    py,
+                    Error::Input("threads must be a non-negative integer".into()),
+                )
+            })?;
         let model = py
             .detach(|| guarded(|| OnnxModel::load(&dir, &SessionOptions { threads })))
             .map_err(|e| to_py(py, e))?;
-        let manifest_json = std::fs::read_to_string(dir.join("manifest.json"))
-            .map_err(|e| to_py(py, Error::Bundle(e.to_string())))?;
+        let manifest_json = model.manifest().text.clone();
         Ok(Self {
             model,
             manifest_json,
@@ -264,18 +375,31 @@ impl Planner {
         py: Python<'py>,
         observations: PyReadonlyArray2<'py, f32>,
         masks: Option<PyReadonlyArray2<'py, bool>>,
-        goals: Vec<(String, Vec<Vec<String>>)>,
-        excludes: Vec<Vec<usize>>,
-        settings: Settings,
+        goals: &Bound<'py, PyAny>,
+        excludes: &Bound<'py, PyAny>,
+        settings: &Bound<'py, PyDict>,
         from_latents: bool,
     ) -> PyResult<Bound<'py, PyList>> {
         let n = observations.as_array().shape()[0];
-        let config: SearchConfig = settings.into();
+        let num_actions = self.model.schema().num_actions();
+        let (config, goals, excludes) = (|| {
+            Ok::<_, Error>((
+                settings_from(settings)?,
+                goals_from(goals)?,
+                excludes_from(excludes, num_actions)?,
+            ))
+        })()
+        .map_err(|e| to_py(py, e))?;
         let obs = observations.as_array().as_standard_layout().into_owned();
         let mask = masks.map(|m| m.as_array().as_standard_layout().into_owned());
         let (plans, encode_seconds) = py
             .detach(|| {
                 guarded(|| {
+                    if n == 0 {
+                        return Err(Error::Input(
+                            "no observations to plan from: give at least one".into(),
+                        ));
+                    }
                     check_rows("goals", goals.len(), n)?;
                     check_rows("excludes", excludes.len(), n)?;
                     config.validate()?;
@@ -283,6 +407,18 @@ impl Planner {
                     let masks = mask
                         .as_ref()
                         .map_or(&[][..], |m| m.as_slice().unwrap_or(&[]));
+                    let ml = self.model.mask_len();
+                    if masks.len() != n * ml {
+                        return Err(Error::Input(if ml == 0 {
+                            "this bundle takes no object mask".to_string()
+                        } else {
+                            format!(
+                                "object masks have {} values, expected {n} x {ml} (one mask of \
+                                 {ml} per root)",
+                                masks.len()
+                            )
+                        }));
+                    }
                     let data = obs.as_slice().unwrap_or(&[]);
                     let t = std::time::Instant::now();
                     let latents = if from_latents {
@@ -293,6 +429,7 @@ impl Planner {
                                 self.model.latent_len()
                             )));
                         }
+                        self.model.check_latents(data)?;
                         data.to_vec()
                     } else {
                         self.model.encode(data, masks, n)?
@@ -319,7 +456,14 @@ impl Planner {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(init_runtime, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
+    m.add_function(wrap_pyfunction!(read_manifest, m)?)?;
+    m.add_function(wrap_pyfunction!(max_threads, m)?)?;
     m.add_class::<Planner>()?;
-    m.add("BUNDLE_FORMAT", parl_core::onnx::BUNDLE_FORMAT)?;
+    m.add("BUNDLE_FORMAT", parl_core::manifest::BUNDLE_FORMAT)?;
+    m.add(
+        "BUNDLE_FORMATS",
+        parl_core::manifest::BUNDLE_FORMATS.to_vec(),
+    )?;
+    m.add("DEFAULT_MEMORY_BUDGET_MB", DEFAULT_MEMORY_BUDGET_MB)?;
     Ok(())
 }
