@@ -3,12 +3,14 @@
 Format ``parl-bundle/2`` adds a fourth graph, ``feasibility_all``: the feasibility of every action
 of the schema for each latent in one call, the action side computed at export (the planner
 scores all actions of a beam node at once); ``parl-bundle/1`` bundles, without it, still load.
-The manifest holds the domain, the action schema, the observation and
-latent shapes, the graphs' input and output names, the training config, data hashes, the
-export's parity figures, and (optional) ``search``, the search settings chosen on validation
-tasks, and ``supervision``, the training signals the model saw (DESIGN.md, "Supervision").
-:func:`load_bundle` validates the manifest and fails with a message naming the problem; the
-graphs' signatures are checked against it when they are opened.
+The manifest holds the domain, the action schema, the observation and latent shapes, the graphs'
+input and output names, the training config, data hashes, the export's parity figures, and
+(optional) ``search``, the search settings chosen on validation tasks, ``supervision``, the
+training signals the model saw (DESIGN.md, "Supervision"), and ``input_range``, the values the
+model accepts as observations and latents. :func:`load_bundle` reads the manifest through the
+Rust core's one loader (every path contained in the bundle directory, size caps, field types)
+and fails with a message naming the field; the graphs' signatures are checked against it when
+they are opened.
 """
 
 from __future__ import annotations
@@ -145,63 +147,29 @@ def _write_json(path: Path, data: dict[str, Any]) -> Path:
     return path
 
 
-def _require(manifest: dict[str, Any], key: str, path: Path) -> Any:
-    if key not in manifest:
-        raise BundleError(f"{path} has no {key!r} field; is it a parl bundle manifest?")
-    return manifest[key]
-
-
 def load_bundle(directory: str | Path) -> Bundle:
-    """Read and validate a bundle's manifest and check that its graph files exist; ``directory``
-    may be a shipped model's name. The graphs' signatures are checked when they are opened
+    """Read and validate a bundle's manifest and check that its graph files exist, inside the
+    bundle directory; ``directory`` may be a shipped model's name. The manifest is read by the
+    Rust core's loader (``parl._core.read_manifest``: containment, size caps, field types, each
+    error naming its field). The graphs' signatures are checked when they are opened
     (:class:`parl.planning.onnx_model.OnnxModel`, the Rust planner)."""
+    from parl import _core
     from parl.models.shipped import resolve_bundle
 
     directory = resolve_bundle(directory)
-    if not directory.is_dir():
-        raise BundleError(f"no bundle directory at {directory}")
+    manifest = json.loads(_core.read_manifest(str(directory)))
     path = directory / "manifest.json"
     try:
-        manifest = json.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise BundleError(f"the bundle {directory} has no manifest.json") from exc
-    except json.JSONDecodeError as exc:
-        raise BundleError(f"{path} is not valid JSON: {exc}") from exc
-    fmt = _require(manifest, "format", path)
-    if fmt not in FORMATS:
-        raise BundleError(f"bundle format {fmt!r}; this version of parl reads {list(FORMATS)}")
-    schema = ActionSchema.from_json(_require(manifest, "schema", path))
+        schema = ActionSchema.from_json(manifest["schema"])
+    except (ValueError, TypeError, KeyError, AttributeError) as exc:  # SchemaError included
+        raise BundleError(f"{path}: field 'schema': {exc}") from None
     num_objects = manifest.get("num_objects")
-    expected = graph_io(num_objects)
-    graphs = _require(manifest, "graphs", path)
-    optional = OPTIONAL_GRAPHS if fmt == FORMAT else ()
-    unknown = sorted(set(graphs) - set(GRAPHS) - set(optional)) if isinstance(graphs, dict) else []
-    if unknown:
-        raise BundleError(f"{path} names graphs a {fmt} bundle has not: {unknown}")
-    for g in GRAPHS + tuple(g for g in optional if g in graphs):
-        entry = graphs.get(g)
-        if entry is None:
-            raise BundleError(f"{path} names no {g} graph")
-        for key in ("inputs", "outputs"):
-            if entry.get(key) != expected[g][key]:
-                raise BundleError(
-                    f"the manifest lists {g} {key} {entry.get(key)}; a bundle of this kind has"
-                    f" {expected[g][key]}"
-                )
-        if not (directory / entry["file"]).is_file():
-            raise BundleError(
-                f"the bundle has no {directory / entry['file']} (named in its manifest)"
-            )
-    for key in ("search", "supervision"):
-        if not isinstance(manifest.get(key, {}), dict):
-            raise BundleError(f"{path}: field {key!r} must be a JSON object")
-    bundle = Bundle(
+    return Bundle(
         path=directory,
-        domain=_require(manifest, "domain", path),
+        domain=manifest["domain"],
         schema=schema,
-        observation_shape=tuple(_require(manifest, "observation_shape", path)),
-        latent_shape=tuple(_require(manifest, "latent_shape", path)),
+        observation_shape=tuple(manifest["observation_shape"]),
+        latent_shape=tuple(manifest["latent_shape"]),
         num_objects=num_objects,
         manifest=manifest,
     )
-    return bundle
