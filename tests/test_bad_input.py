@@ -82,7 +82,7 @@ def test_bad_search_settings(planner) -> None:
         planner.plan(obs(planner), goal, dedupe="yes")
     with pytest.raises(InputError, match="unknown search settings"):
         planner.plan(obs(planner), goal, beam=3)
-    with pytest.raises(InputError, match="threads must be an integer in 1..64"):
+    with pytest.raises(InputError, match=r"threads must be an integer in 1\.\.\d+ \(the CPUs"):
         parl.load(planner.bundle.path, threads=10**6)
     with pytest.raises(InputError, match="settings must be a SearchSettings"):
         parl.load(planner.bundle.path, settings={"beam_width": 4})

@@ -19,16 +19,25 @@ class SchemaError(ParlError, ValueError):
 
 
 class UnknownWordError(SchemaError):
-    """Words outside the known vocabulary; the message names each with its closest known words."""
+    """Words outside the known vocabulary; the message names each with its closest known words
+    (the first :attr:`MAX_NAMED` of them; :attr:`words` holds all)."""
+
+    MAX_NAMED = 10
 
     def __init__(self, words: Sequence[str], known: Sequence[str], what: str = "word") -> None:
         self.words = list(words)
+        known = list(known)
         parts = []
-        for w in self.words:
-            close = difflib.get_close_matches(w, list(known), n=3, cutoff=0.5)
+        for w in self.words[: self.MAX_NAMED]:
+            close = difflib.get_close_matches(w[:100], known, n=3, cutoff=0.5)
             hint = f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
-            parts.append(f"{w!r}{hint}")
-        super().__init__(f"unknown {what}{'s' if len(parts) > 1 else ''}: " + "; ".join(parts))
+            shown = w if len(w) <= 100 else w[:100] + "..."
+            parts.append(f"{shown!r}{hint}")
+        more = len(self.words) - self.MAX_NAMED
+        if more > 0:
+            parts.append(f"and {more} more")
+        plural = "s" if len(self.words) > 1 else ""
+        super().__init__(f"unknown {what}{plural}: " + "; ".join(parts))
 
 
 class BundleError(ParlError):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -16,8 +17,18 @@ from parl.errors import BundleError, InputError, SchemaError
 Goal = AbstractAction | str | Sequence[str] | Sequence[int]
 
 
-#: Most inference threads a planner may ask for (ONNX Runtime intra-op threads).
+#: Most inference threads a planner may ask for (ONNX Runtime intra-op threads), whatever the
+#: machine; :func:`machine_threads` is the bound here.
 MAX_THREADS = 64
+
+
+def machine_threads() -> int:
+    """Most inference threads a planner may use here: the CPUs this process may use (as the Rust
+    core counts them, ``os.cpu_count()`` bounded by affinity and quotas), at most
+    :data:`MAX_THREADS`."""
+    from parl import _core
+
+    return max(1, min(MAX_THREADS, int(_core.max_threads()), os.cpu_count() or 1))
 
 
 @dataclass(frozen=True)
@@ -95,12 +106,21 @@ def stored_search(bundle: Bundle) -> tuple[SearchSettings, int]:
         raise BundleError(f"{bundle.path / 'manifest.json'}, field 'search': {exc}") from None
 
 
-def check_threads(threads: Any) -> int:
-    """``threads`` as an int in ``1 .. MAX_THREADS``, else :class:`InputError`."""
+def check_threads(threads: Any, limit: int = MAX_THREADS) -> int:
+    """``threads`` as an int in ``1 .. limit``, else :class:`InputError`."""
     ok = isinstance(threads, (int, np.integer)) and not isinstance(threads, bool)
-    if not ok or not 1 <= threads <= MAX_THREADS:
-        raise InputError(f"threads must be an integer in 1..{MAX_THREADS}, got {threads!r}")
+    if not ok or not 1 <= threads <= limit:
+        where = "" if limit == MAX_THREADS else f" (the CPUs available here, at most {MAX_THREADS})"
+        raise InputError(f"threads must be an integer in 1..{limit}{where}, got {threads!r}")
     return int(threads)
+
+
+def check_budget(budget: Any) -> int:
+    """``memory_budget_mb`` as a positive int (MiB), else :class:`InputError`."""
+    ok = isinstance(budget, (int, np.integer)) and not isinstance(budget, bool)
+    if not ok or budget < 1:
+        raise InputError(f"memory_budget_mb must be an integer of at least 1 (MiB), got {budget!r}")
+    return int(budget)
 
 
 @dataclass(frozen=True)
@@ -138,16 +158,29 @@ class Plan:
         return "\n".join(lines)
 
 
+_GOAL_KINDS = (
+    "an AbstractAction, a sentence (str), a list of words (str) or a list of token ids (int)"
+)
+
+
 def resolve_goal(goal: Goal, schema: ActionSchema) -> AbstractAction:
-    """Turn a goal (action, pattern, sentence, word list or token ids) into a validated pattern."""
+    """Turn a goal (action, pattern, sentence, word list or token ids) into a validated pattern.
+
+    A sentence may have at most :data:`parl.language.goal.MAX_GOAL_CHARS` characters."""
     if isinstance(goal, AbstractAction):
         pattern = goal
     elif isinstance(goal, str):
         from parl.language import goal_from_sentence
 
         pattern = goal_from_sentence(goal, schema)
+    elif isinstance(goal, (bytes, bytearray, dict)) or not isinstance(goal, Sequence | np.ndarray):
+        raise SchemaError(f"a goal is {_GOAL_KINDS}; got {type(goal).__name__} {goal!r:.80}")
     else:
         items = list(goal)
+        if len(items) > schema.max_tokens:
+            raise SchemaError(
+                f"a goal has at most {schema.max_tokens} words or token ids, got {len(items)}"
+            )
         if not items:
             raise SchemaError("the goal is empty")
         if all(isinstance(t, (int, np.integer)) for t in items):
@@ -164,7 +197,7 @@ def resolve_goal(goal: Goal, schema: ActionSchema) -> AbstractAction:
                 )
             pattern = AbstractAction.of(items[0], *([items[1:]] if verb.slots else []))
         else:
-            raise SchemaError(f"cannot read a goal from {goal!r}")
+            raise SchemaError(f"cannot read a goal from {goal!r:.80}; a goal is {_GOAL_KINDS}")
     schema.validate_pattern(pattern)
     return pattern
 
@@ -174,6 +207,9 @@ class Planner:
 
     ``settings`` and ``threads`` default to those the bundle stores (its manifest's ``search``,
     chosen on validation tasks); a keyword of :meth:`plan` still overrides one setting per call.
+    ``threads`` is at most :func:`machine_threads`. A search whose estimated working set (beam x
+    actions x latent size, see the Rust core's ``estimate_memory``) exceeds ``memory_budget_mb``
+    (default 4096 MiB) is refused with an :class:`InputError` giving the figure.
     """
 
     def __init__(
@@ -181,6 +217,7 @@ class Planner:
         path: str | Path,
         threads: int | None = None,
         settings: SearchSettings | None = None,
+        memory_budget_mb: int | None = None,
     ):
         from parl import _core
         from parl._ort import ensure_runtime
@@ -189,10 +226,17 @@ class Planner:
         path = resolve_bundle(path)
         self.bundle: Bundle = load_bundle(path)
         stored, stored_threads = stored_search(self.bundle)
-        self.threads = stored_threads if threads is None else check_threads(threads)
+        limit = machine_threads()
+        # A stored thread count was chosen on another machine: at most what this one has.
+        self.threads = (
+            min(stored_threads, limit) if threads is None else check_threads(threads, limit)
+        )
         if settings is not None and not isinstance(settings, SearchSettings):
             raise InputError(f"settings must be a SearchSettings, got {type(settings).__name__}")
         self.settings = settings or stored
+        self.memory_budget_mb = check_budget(
+            _core.DEFAULT_MEMORY_BUDGET_MB if memory_budget_mb is None else memory_budget_mb
+        )
         ensure_runtime()
         self._core = _core.Planner(str(path), self.threads)
         self.schema = self.bundle.schema
@@ -201,31 +245,54 @@ class Planner:
         return f"Planner({str(self.bundle.path)!r}, domain={self.bundle.domain!r})"
 
     def _observations(
-        self, observations: np.ndarray, masks: np.ndarray | None, single: bool
+        self,
+        observations: np.ndarray,
+        masks: np.ndarray | None,
+        single: bool,
+        what: str = "observation",
     ) -> tuple[np.ndarray, np.ndarray | None]:
-        obs = np.asarray(observations)
-        shape = self.bundle.observation_shape
+        """Observations (or latents, ``what="latent"``) as ``[n, values]`` float32, at least one,
+        with their object masks as ``[n, N]`` booleans; values are checked by the Rust core."""
+        try:
+            obs = np.asarray(observations)
+        except (ValueError, TypeError) as exc:  # ragged nesting, objects numpy cannot hold
+            raise InputError(f"cannot read the {what}s as an array: {exc}") from None
+        shape = self.bundle.latent_shape if what == "latent" else self.bundle.observation_shape
         want = (1, *shape) if single else (obs.shape[0] if obs.ndim else 0, *shape)
         if single and obs.shape == shape:
             obs = obs[None]
+        if what == "latent" and obs.ndim == 2 and obs.shape[1:] == (int(np.prod(shape)),):
+            obs = obs.reshape(len(obs), *shape)  # flat latents
         if obs.shape != want:
             raise InputError(
-                f"observation has shape {np.asarray(observations).shape}, the bundle expects"
+                f"{what} has shape {np.asarray(observations).shape}, the bundle expects"
                 f" {shape if single else ('n', *shape)}"
             )
+        if len(obs) == 0:
+            raise InputError(f"no {what}s to plan from: give at least one")
         if obs.dtype != np.float32:
             if not np.issubdtype(obs.dtype, np.number) or np.issubdtype(
                 obs.dtype, np.complexfloating
             ):
-                raise InputError(f"observation has dtype {obs.dtype}, expected float32")
+                raise InputError(f"{what} has dtype {obs.dtype}, expected float32")
             obs = obs.astype(np.float32)
         if self.bundle.num_objects:
             if masks is None:
                 raise InputError(
                     f"this object-centric bundle needs an object mask of {self.bundle.num_objects}"
-                    " booleans per observation"
+                    f" booleans per {what}"
                 )
-            masks = np.asarray(masks, dtype=bool).reshape(len(obs), -1)
+            m = np.asarray(masks)
+            if m.dtype != bool and not (
+                np.issubdtype(m.dtype, np.number) and np.isin(m, (0, 1)).all()
+            ):
+                raise InputError(f"an object mask holds booleans, got dtype {m.dtype}")
+            if m.size % len(obs) or m.ndim > 2:
+                raise InputError(
+                    f"object masks of shape {m.shape} do not give one mask per {what}"
+                    f" ({len(obs)} of {self.bundle.num_objects})"
+                )
+            masks = m.astype(bool).reshape(len(obs), -1)
             if masks.shape[1] != self.bundle.num_objects:
                 raise InputError(
                     f"object mask has {masks.shape[1]} entries, expected {self.bundle.num_objects}"
@@ -234,10 +301,30 @@ class Planner:
             raise InputError("this bundle takes no object mask")
         return np.ascontiguousarray(obs.reshape(len(obs), -1)), masks
 
-    def _exclude(self, exclude: Sequence[AbstractAction | int]) -> list[int]:
-        out = []
+    def _exclude(self, exclude: Sequence[AbstractAction | int] | None) -> list[int]:
+        """Excluded first actions as indices: each an action of the schema or its index."""
+        if exclude is None:
+            return []
+        if isinstance(exclude, (str, AbstractAction)) or not isinstance(
+            exclude, Sequence | np.ndarray | set | frozenset
+        ):
+            raise SchemaError(
+                "exclude is a list of actions (AbstractAction) or action indices (int),"
+                f" got {type(exclude).__name__}"
+            )
+        n, out = len(self.schema.actions), []
         for a in exclude:
-            out.append(int(a) if isinstance(a, (int, np.integer)) else self.schema.action_index[a])
+            if isinstance(a, (int, np.integer)) and not isinstance(a, bool):
+                if not 0 <= a < n:
+                    raise SchemaError(f"excluded action index {a} is outside 0..{n - 1}")
+                out.append(int(a))
+            elif isinstance(a, AbstractAction) and a in self.schema.action_index:
+                out.append(self.schema.action_index[a])
+            else:
+                raise SchemaError(
+                    f"excluded entry {a!r:.80} is not an action of the schema (an AbstractAction"
+                    f" it enumerates, or an index in 0..{n - 1})"
+                )
         return out
 
     def plan(
@@ -274,28 +361,37 @@ class Planner:
         _single: bool = False,
         **overrides: Any,
     ) -> list[Plan]:
-        """Plan from many observations at once; their model calls share batches."""
+        """Plan from many observations at once; their model calls share batches. With
+        ``from_latents`` the first argument holds latents (``[n, *latent_shape]`` or flat) instead
+        of observations, checked against the bundle's latent range."""
+        if settings is not None and not isinstance(settings, SearchSettings):
+            raise InputError(f"settings must be a SearchSettings, got {type(settings).__name__}")
         s = settings or self.settings
         if overrides:
             unknown = set(overrides) - set(s.as_dict())
             if unknown:
                 raise InputError(f"unknown search settings {sorted(unknown)}")
             s = SearchSettings(**{**s.as_dict(), **overrides})
-        if from_latents:
-            obs = np.ascontiguousarray(np.asarray(observations, dtype=np.float32))
-            obs = obs.reshape(len(obs), -1)
-        else:
-            obs, masks = self._observations(observations, masks, _single)
+        what = "latent" if from_latents else "observation"
+        obs, masks = self._observations(observations, masks, _single, what)
+        if isinstance(goals, (str, AbstractAction)) or not isinstance(goals, Sequence):
+            raise InputError(f"goals must be a list of goals, one per {what}; got {goals!r:.80}")
         patterns = [resolve_goal(g, self.schema) for g in goals]
         if len(patterns) != len(obs):
-            raise InputError(f"{len(obs)} observations but {len(patterns)} goals")
+            raise InputError(f"{len(obs)} {what}s but {len(patterns)} goals")
+        if excludes is not None and (
+            isinstance(excludes, (str, AbstractAction)) or not isinstance(excludes, Sequence)
+        ):
+            raise InputError(f"excludes must be a list of exclude lists, one per {what}")
         excl = [self._exclude(e) for e in (excludes or [()] * len(obs))]
+        if len(excl) != len(obs):
+            raise InputError(f"{len(obs)} {what}s but {len(excl)} exclude lists")
         raw = self._core.plan_batch(
             obs,
             masks,
             [(p.verb, [sorted(a) for a in p.args]) for p in patterns],
             excl,
-            s.as_dict(),
+            {**s.as_dict(), "memory_budget_mb": self.memory_budget_mb},
             from_latents,
         )
         actions = self.schema.actions
@@ -319,11 +415,14 @@ class Planner:
 
 
 def load(
-    model: str | Path, threads: int | None = None, settings: SearchSettings | None = None
+    model: str | Path,
+    threads: int | None = None,
+    settings: SearchSettings | None = None,
+    memory_budget_mb: int | None = None,
 ) -> Planner:
     """Open a bundle as a :class:`Planner`: a shipped model by name (``"babyai/key-door"``, see
     :func:`parl.models.shipped.shipped_models`) or a bundle directory."""
-    return Planner(model, threads=threads, settings=settings)
+    return Planner(model, threads=threads, settings=settings, memory_budget_mb=memory_budget_mb)
 
 
 _cache: dict[str, Planner] = {}

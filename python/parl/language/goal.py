@@ -12,9 +12,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from parl.actions import AbstractAction, ActionSchema
+from parl.errors import InputError
 from parl.language import lexicon as lx
 from parl.language.formula import Formula, to_action_symbol
 from parl.language.grammar import parse
+
+#: Longest goal sentence :func:`goal_from_sentence` reads, in characters (a goal names one step;
+#: the longest instructions of the corpora are under 200 characters).
+MAX_GOAL_CHARS = 1000
 
 
 def _namings(lexicon: lx.Lexicon) -> list[tuple[str, str]]:
@@ -71,8 +76,13 @@ def goal_from_sentence(
 
     Raises :class:`~parl.errors.UnknownWordError` (each unknown word with its closest known words),
     :class:`~parl.errors.SchemaError` for a goal the schema cannot express, and
-    :class:`~parl.language.errors.ParseError` for a sentence that does not parse.
+    :class:`~parl.language.errors.ParseError` for a sentence that does not parse, and
+    :class:`~parl.errors.InputError` for one longer than :data:`MAX_GOAL_CHARS` characters.
     """
+    if isinstance(sentence, str) and len(sentence) > MAX_GOAL_CHARS:
+        raise InputError(
+            f"a goal sentence may have at most {MAX_GOAL_CHARS} characters, got {len(sentence)}"
+        )
     formula = parse(sentence, lexicon)
     if schema is None:
         return formula.goal

@@ -171,7 +171,7 @@ class Lexicon:
         words = _WORD.findall(sentence.lower().replace("_", "-"))
         longest = max(len(p) for p in self.phrases)
         tokens: list[Token] = []
-        unknown: list[str] = []
+        unknown: dict[str, None] = {}  # insertion-ordered set: linear in the sentence's length
         i = 0
         while i < len(words):
             for n in range(min(longest, len(words) - i), 0, -1):
@@ -181,11 +181,10 @@ class Lexicon:
                     i += n
                     break
             else:
-                if words[i] not in unknown:
-                    unknown.append(words[i])
+                unknown[words[i]] = None
                 i += 1
         if unknown:
-            raise UnknownWordError(unknown, self.known_words)
+            raise UnknownWordError(list(unknown), self.known_words)
         return tokens
 
     def concept(self, phrase: str) -> str | None:
