@@ -101,10 +101,10 @@ impl Default for SessionOptions {
 pub struct OnnxModel {
     manifest: Manifest,
     schema: ActionSchema,
-    encoder: Mutex<Session>,
-    feasibility: Mutex<Session>,
-    transition: Mutex<Session>,
-    feasibility_all: Option<Mutex<Session>>,
+    encoder: Graph,
+    feasibility: Graph,
+    transition: Graph,
+    feasibility_all: Option<Graph>,
     latent_len: usize,
     mask_len: usize,
     observation_len: usize,
@@ -121,22 +121,7 @@ impl OnnxModel {
         let env = environment()?;
         let manifest = read_manifest(dir)?;
         let schema = ActionSchema::from_value(&manifest.schema)?;
-        let open = |io: &GraphIo| -> Result<Session> {
-            // Resolved by `read_manifest`: inside the bundle directory and under the size cap.
-            let file = &io.path;
-            let fail = |e: String| Error::Bundle(format!("cannot load {}: {e}", file.display()));
-            let mut builder = Session::builder(env).map_err(|e| fail(e.to_string()))?;
-            builder = builder
-                .with_optimization_level(GraphOptimizationLevel::All)
-                .map_err(|e| fail(e.to_string()))?
-                .with_intra_threads(options.threads)
-                .map_err(|e| fail(e.to_string()))?
-                .with_intra_op_spinning(false)
-                .map_err(|e| fail(e.to_string()))?;
-            builder
-                .commit_from_file(file)
-                .map_err(|e| fail(e.to_string()))
-        };
+        let open = |io: &GraphIo| open_session(env, &io.path, options.threads);
         let encoder = open(&manifest.graphs.encoder)?;
         let feasibility = open(&manifest.graphs.feasibility)?;
         let transition = open(&manifest.graphs.transition)?;
@@ -192,16 +177,24 @@ impl OnnxModel {
                 &[("feasibility", vec![schema.num_actions()])],
             )?;
         }
+        let threads = options.threads;
+        let graphs = &manifest.graphs;
+        let encoder = Graph::new(encoder, &graphs.encoder, threads);
+        let feasibility = Graph::new(feasibility, &graphs.feasibility, threads);
+        let transition = Graph::new(transition, &graphs.transition, threads);
+        let feasibility_all = feasibility_all
+            .zip(graphs.feasibility_all.as_ref())
+            .map(|(s, io)| Graph::new(s, io, threads));
         Ok(Self {
             latent_len: product(lat),
             mask_len: n.unwrap_or(0),
             observation_len: product(obs),
             manifest,
             schema,
-            encoder: Mutex::new(encoder),
-            feasibility: Mutex::new(feasibility),
-            transition: Mutex::new(transition),
-            feasibility_all: feasibility_all.map(Mutex::new),
+            encoder,
+            feasibility,
+            transition,
+            feasibility_all,
         })
     }
 
@@ -253,48 +246,96 @@ impl OnnxModel {
         )?;
         let mut shape = vec![n];
         shape.extend(&self.manifest.observation_shape);
-        let mut session = self.encoder.lock().map_err(|_| poisoned())?;
-        let obs = tensor(&shape, observations)?;
-        let out = if self.mask_len > 0 {
-            let mask = tensor(&[n, self.mask_len], masks)?;
-            session.run(ort::inputs!["observation" => obs, "object_mask" => mask])
-        } else {
-            session.run(ort::inputs!["observation" => obs])
-        }
-        .map_err(|e| Error::Model(format!("the encoder failed: {e}")))?;
-        extract(&out["latent"], n * self.latent_len, "encoder")
+        self.encoder.with(|session| {
+            let obs = tensor(&shape, observations)?;
+            let out = if self.mask_len > 0 {
+                let mask = tensor(&[n, self.mask_len], masks)?;
+                session.run(ort::inputs!["observation" => obs, "object_mask" => mask])
+            } else {
+                session.run(ort::inputs!["observation" => obs])
+            }
+            .map_err(|e| Error::Model(format!("the encoder failed: {e}")))?;
+            extract(&out["latent"], n * self.latent_len, "encoder")
+        })
     }
 
-    fn run_pairs(
-        &self,
-        which: &Mutex<Session>,
-        output: &str,
-        b: &PairBatch<'_>,
-    ) -> Result<Vec<f32>> {
+    fn run_pairs(&self, which: &Graph, output: &str, b: &PairBatch<'_>) -> Result<Vec<f32>> {
         let mut lshape = vec![b.n];
         lshape.extend(&self.manifest.latent_shape);
         let k = self.schema.max_tokens();
-        let latent = tensor(&lshape, b.latents)?;
-        let action = tensor(&[b.n, k], b.actions)?;
-        let mut session = which.lock().map_err(|_| poisoned())?;
-        let out = if self.mask_len > 0 {
-            let mask = tensor(&[b.n, self.mask_len], b.masks)?;
-            session.run(ort::inputs!["latent" => latent, "object_mask" => mask, "action" => action])
-        } else {
-            session.run(ort::inputs!["latent" => latent, "action" => action])
-        }
-        .map_err(|e| Error::Model(format!("the {output} graph failed: {e}")))?;
         let width = if output == "feasibility" {
             1
         } else {
             self.latent_len
         };
-        extract(&out[output], b.n * width, output)
+        which.with(|session| {
+            let latent = tensor(&lshape, b.latents)?;
+            let action = tensor(&[b.n, k], b.actions)?;
+            let out = if self.mask_len > 0 {
+                let mask = tensor(&[b.n, self.mask_len], b.masks)?;
+                session.run(
+                    ort::inputs!["latent" => latent, "object_mask" => mask, "action" => action],
+                )
+            } else {
+                session.run(ort::inputs!["latent" => latent, "action" => action])
+            }
+            .map_err(|e| Error::Model(format!("the {output} graph failed: {e}")))?;
+            extract(&out[output], b.n * width, output)
+        })
     }
 }
 
 fn poisoned() -> Error {
     Error::Model("a model session was poisoned by an earlier failure".into())
+}
+
+/// Open one session of the graph at `path` (already contained and size-checked by the loader).
+fn open_session(env: &Environment, path: &Path, threads: usize) -> Result<Session> {
+    let fail = |e: String| Error::Bundle(format!("cannot load {}: {e}", path.display()));
+    Session::builder(env)
+        .map_err(|e| fail(e.to_string()))?
+        .with_optimization_level(GraphOptimizationLevel::All)
+        .map_err(|e| fail(e.to_string()))?
+        .with_intra_threads(threads)
+        .map_err(|e| fail(e.to_string()))?
+        .with_intra_op_spinning(false)
+        .map_err(|e| fail(e.to_string()))?
+        .commit_from_file(path)
+        .map_err(|e| fail(e.to_string()))
+}
+
+/// One graph's sessions. `Session::run` needs exclusive use of a session, so each session serves
+/// one call at a time: a call takes an idle session, or opens another when every one is busy,
+/// and gives it back after. Threads sharing a model thus never wait on each other's inference;
+/// the lock is held only to take or return a session. The pool grows to the number of calls
+/// that ever ran at once.
+struct Graph {
+    path: PathBuf,
+    threads: usize,
+    idle: Mutex<Vec<Session>>,
+}
+
+impl Graph {
+    fn new(first: Session, io: &GraphIo, threads: usize) -> Self {
+        Self {
+            path: io.path.clone(),
+            threads,
+            idle: Mutex::new(vec![first]),
+        }
+    }
+
+    fn with<T>(&self, f: impl FnOnce(&mut Session) -> Result<T>) -> Result<T> {
+        let taken = self.idle.lock().map_err(|_| poisoned())?.pop();
+        let mut session = match taken {
+            Some(session) => session,
+            None => open_session(environment()?, &self.path, self.threads)?,
+        };
+        let out = f(&mut session);
+        if let Ok(mut idle) = self.idle.lock() {
+            idle.push(session);
+        }
+        out
+    }
 }
 
 fn tensor<'a, T>(shape: &[usize], data: &'a [T]) -> Result<TensorRef<'a, T>>
@@ -472,19 +513,20 @@ impl Model for OnnxModel {
         };
         let mut lshape = vec![b.n];
         lshape.extend(&self.manifest.latent_shape);
-        let latent = tensor(&lshape, b.latents)?;
-        let mut session = which.lock().map_err(|_| poisoned())?;
-        let out = if self.mask_len > 0 {
-            let mask = tensor(&[b.n, self.mask_len], b.masks)?;
-            session.run(ort::inputs!["latent" => latent, "object_mask" => mask])
-        } else {
-            session.run(ort::inputs!["latent" => latent])
-        }
-        .map_err(|e| Error::Model(format!("the feasibility_all graph failed: {e}")))?;
-        extract(
-            &out["feasibility"],
-            b.n * self.schema.num_actions(),
-            "feasibility_all",
-        )
+        which.with(|session| {
+            let latent = tensor(&lshape, b.latents)?;
+            let out = if self.mask_len > 0 {
+                let mask = tensor(&[b.n, self.mask_len], b.masks)?;
+                session.run(ort::inputs!["latent" => latent, "object_mask" => mask])
+            } else {
+                session.run(ort::inputs!["latent" => latent])
+            }
+            .map_err(|e| Error::Model(format!("the feasibility_all graph failed: {e}")))?;
+            extract(
+                &out["feasibility"],
+                b.n * self.schema.num_actions(),
+                "feasibility_all",
+            )
+        })
     }
 }

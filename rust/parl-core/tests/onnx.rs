@@ -202,3 +202,42 @@ fn garbage_inputs_and_thread_counts_are_input_errors() {
         matches!(model.check_latents(&far), Err(Error::Input(msg)) if msg.contains("latent 0"))
     );
 }
+
+#[test]
+fn threads_sharing_a_model_plan_at_once_as_one_thread_does() {
+    let Some(root) = setup() else { return };
+    let model = OnnxModel::load(&root.join("grid"), &SessionOptions::default()).unwrap();
+    let schema = model.schema().clone();
+    let n = model.observation_len();
+    let latents: Vec<Vec<f32>> = (0..8)
+        .map(|k| {
+            let obs: Vec<f32> = (0..n).map(|i| ((i * 13 + k * 7) % 6) as f32).collect();
+            model.encode(&obs, &[], 1).unwrap()
+        })
+        .collect();
+    let a = schema.num_actions();
+    let goals: Vec<Vec<bool>> = (0..8)
+        .map(|k| (0..a).map(|j| j == (3 * k + 2) % a).collect())
+        .collect();
+    let cfg = SearchConfig {
+        beam_width: 8,
+        horizon: 4,
+        accept_threshold: 0.99,
+        ..SearchConfig::default()
+    };
+    let one = |k: usize| {
+        let q = Query {
+            latent: &latents[k],
+            mask: &[],
+            goal: &goals[k],
+            exclude: &[],
+        };
+        plan(&model, schema.token_table(), &cfg, q).unwrap().actions
+    };
+    let alone: Vec<Vec<usize>> = (0..8).map(one).collect();
+    let together: Vec<Vec<usize>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..8).map(|k| s.spawn(move || one(k))).collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert_eq!(alone, together);
+}
