@@ -91,8 +91,16 @@ class Episode:
         return max(0, sum(s.planned for s in self.trace) - 1)
 
     def to_json(self) -> dict[str, Any]:
+        """The episode as results files store it: scores to 4 decimals, times to 10 us (the
+        reports print 3 decimals and tenths of a millisecond; full floats doubled the files)."""
         out = asdict(self)
         out["replans"] = self.replans
+        for step in out["trace"]:
+            step["scores"] = [round(x, 4) for x in step["scores"]]
+            step["seconds"] = round(step["seconds"], 5)
+            step["info"] = {
+                k: round(v, 5) if isinstance(v, float) else v for k, v in step["info"].items()
+            }
         return out
 
     @classmethod
