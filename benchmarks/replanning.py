@@ -31,7 +31,7 @@ from tqdm import tqdm
 
 import parl
 from parl.actions import AbstractAction
-from parl.bundle import FORMATS, _write_json, load_bundle
+from parl.bundle import FORMATS, load_bundle, write_json
 from parl.eval.intervals import wilson
 from parl.eval.tasks import eval_setting, task_seeds
 from parl.planning.closed_loop import run_episode
@@ -47,7 +47,7 @@ def format_1_copy(bundle: Path, out: Path) -> Path:
     manifest = dict(b.manifest)
     manifest["format"] = FORMATS[0]
     manifest["graphs"] = {k: v for k, v in manifest["graphs"].items() if k != "feasibility_all"}
-    _write_json(out / "manifest.json", manifest)
+    write_json(out / "manifest.json", manifest)
     return out
 
 
@@ -138,9 +138,7 @@ def main() -> None:
             successes += run_episode(env, seed, source).success
     report = summary(source, successes, args.tasks, args)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    tmp.replace(args.out)
+    write_json(args.out, report)
     print(json.dumps(report, indent=2))
 
 

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import parl
+from parl.bundle import write_json
 from parl.eval.intervals import wilson
 from parl.eval.tasks import eval_setting, task_seeds
 from parl.planning.closed_loop import Episode, run_episode, run_episodes
@@ -73,9 +74,7 @@ def main() -> None:
         "speedup": seconds["one_by_one"] / seconds["side_by_side"],
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    tmp.replace(args.out)
+    write_json(args.out, report)
     print(json.dumps(report, indent=2))
 
 

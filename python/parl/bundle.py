@@ -112,7 +112,7 @@ def write_manifest(
         manifest["supervision"] = supervision
     if input_range is not None:
         manifest["input_range"] = {k: [float(v[0]), float(v[1])] for k, v in input_range.items()}
-    return _write_json(directory / "manifest.json", manifest)
+    return write_json(directory / "manifest.json", manifest)
 
 
 def latent_range(latents: Any) -> list[float]:
@@ -135,10 +135,11 @@ def update_manifest(directory: str | Path, **entries: Any) -> Path:
     """Set top-level manifest fields (``search``, ``supervision``) of a bundle (a directory or a
     shipped model's name), atomically."""
     bundle = load_bundle(directory)
-    return _write_json(bundle.path / "manifest.json", {**bundle.manifest, **entries})
+    return write_json(bundle.path / "manifest.json", {**bundle.manifest, **entries})
 
 
-def _write_json(path: Path, data: dict[str, Any]) -> Path:
+def write_json(path: Path, data: dict[str, Any]) -> Path:
+    """Write ``data`` to ``path`` as indented JSON atomically (a temporary file, then a rename)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".json")
     with os.fdopen(fd, "w") as f:
         json.dump(data, f, indent=2)
