@@ -167,3 +167,23 @@ def test_cli_collect_kitchen_and_info(tmp_path):
         )
     res = runner.invoke(app, ["collect-kitchen", "sink", str(tmp_path / "x"), "--split", "a/b"])
     assert res.exit_code == 2 and "unknown kitchen split" in res.output
+
+
+def test_reused_renders_give_the_fresh_renders_data():
+    """A world's render cache (images reused where no body in a camera's view moved) makes the
+    same trajectories, byte for byte, as rendering every state afresh, and does reuse images."""
+    config = KitchenCollectConfig("sink", 2, camera={"width": 96, "height": 72}).validated()
+    fresh, cached = KitchenWorld(), KitchenWorld()
+    fresh.render_cache = None
+    try:
+        for scene in range(2):
+            a, b = collect_scene(fresh, config, scene), collect_scene(cached, config, scene)
+            assert len(a) == len(b)
+            for x, y in zip(a, b, strict=True):
+                assert np.array_equal(x.states, y.states)
+                assert np.array_equal(x.object_mask, y.object_mask)
+                assert np.array_equal(x.labels, y.labels)
+        assert cached.render_cache is not None and cached.render_cache.hits > 0
+    finally:
+        fresh.close()
+        cached.close()

@@ -103,7 +103,11 @@ def observe(
         if body >= 0:
             lookup[body] = k
     cams = default_cameras(world.layout)
-    images = [render(world.client, cam, config.width, config.height) for cam in cams]
+    cache = getattr(world, "render_cache", None)
+    if cache is not None:
+        images = cache.render(world.client, cams, config.width, config.height)
+    else:
+        images = [render(world.client, cam, config.width, config.height) for cam in cams]
     # pixel indices of each slot, camera by camera; only the sampled pixels are back-projected
     found: list[list[tuple[int, np.ndarray]]] = [[] for _ in slots]
     for c, img in enumerate(images):

@@ -32,6 +32,7 @@ import numpy as np
 import pybullet as p
 
 from parl.actions import AbstractAction
+from parl.envs.kitchen.cameras import RenderCache
 from parl.envs.kitchen.geometry import create_body, yaw_quat
 from parl.envs.kitchen.gripper import PARK, PREGRASP, create_gripper
 from parl.envs.kitchen.layout import LOCATIONS, KitchenLayout, Region
@@ -80,6 +81,8 @@ class KitchenWorld:
         self.held: int | None = None
         self.gripper = -1
         self.seed = 0
+        self.render_cache: RenderCache | None = RenderCache()
+        """The scene's camera images by state (cleared by :meth:`build`; None: render always)."""
 
     def close(self) -> None:
         if self.client >= 0:
@@ -113,6 +116,8 @@ class KitchenWorld:
             if loc not in LOCATIONS:
                 raise InputError(f"unknown location {loc!r}; known: {', '.join(LOCATIONS)}")
         c = self.client
+        if self.render_cache is not None:
+            self.render_cache.clear()
         p.resetSimulation(physicsClientId=c)
         p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=c)
         p.setGravity(0, 0, -9.81, physicsClientId=c)
