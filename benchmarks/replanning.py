@@ -8,7 +8,8 @@ load changes bias none of them; the episode follows the default plan:
 * ``baseline``: per pair and without pruning (the planner before both).
 
 Checks that all three make the same plan at every step (so the successes are the same too) and
-writes the per-step times and ratios as JSON.
+writes the per-step times and ratios as JSON: ``wall_over_model`` is the Python call's wall time
+over the time inside model calls, ``search_over_model`` the Rust search's own (encoding included).
 
     python benchmarks/replanning.py babyai/all-objects --setting all-objects --tasks 500 \
         --out results/planner/replanning-all-objects.json
@@ -86,6 +87,7 @@ class ThreeWays:
                 "identical": {n: plans[n].indices == p.indices for n in VARIANTS[1:]},
                 "seconds": seconds,
                 "model_seconds": {n: q.stats["model_seconds"] for n, q in plans.items()},
+                "search_seconds": {n: q.stats["total_seconds"] for n, q in plans.items()},
                 "transitions": {n: q.stats["transitions"] for n, q in plans.items()},
             }
         )
@@ -117,6 +119,10 @@ def summary(source: ThreeWays, successes: int, tasks: int, args: argparse.Namesp
             n: float(np.median(sec["baseline"] / sec[n])) for n in VARIANTS[:2]
         },
         "wall_over_model": {n: float(sec[n].sum() / model[n].sum()) for n in VARIANTS},
+        "search_over_model": {
+            n: float(sum(s["search_seconds"][n] for s in steps) / model[n].sum())
+            for n in VARIANTS
+        },
         "transitions_per_step": {
             n: float(np.mean([s["transitions"][n] for s in steps])) for n in VARIANTS
         },
