@@ -266,6 +266,7 @@ def test_cli_collect_and_info(tmp_path):
          "--split", "longer-steps/train"],
     )  # fmt: skip
     assert res.exit_code == 0, res.output
+    assert "collecting the BabyAI all-objects setting" in res.output  # not the kitchen's
     res = runner.invoke(app, ["info", str(out)])
     assert res.exit_code == 0 and "trajectories: 30" in res.output
     assert "plan length histogram" in res.output and "feasible/infeasible" in res.output
@@ -273,5 +274,8 @@ def test_cli_collect_and_info(tmp_path):
     assert set(data["plan_length_histogram"]) <= {"1", "3"}  # the split's max of 3 actions
     res = runner.invoke(app, ["collect", "key-dor", str(tmp_path / "x"), "-n", "3"])
     assert res.exit_code == 2 and "unknown BabyAI setting 'key-dor'" in res.output
+    res = runner.invoke(app, ["collect", "sink", str(tmp_path / "x"), "-n", "3"])
+    assert res.exit_code == 2 and "parl data collect-kitchen sink" in res.output
+    assert not (tmp_path / "x").exists()
     res = runner.invoke(app, ["info", str(tmp_path / "nope")])
     assert res.exit_code == 2 and "does not exist" in res.output

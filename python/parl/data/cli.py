@@ -36,6 +36,25 @@ def _split(split: str | None, training_only: bool = False) -> dict:
     return dict(split_options(name, part))
 
 
+def _babyai_setting(setting: str) -> None:
+    """Refuse a kitchen-only setting name with a pointer to ``collect-kitchen``; say which domain
+    a name both domains have means here."""
+    from parl.envs import KITCHEN_SETTINGS
+    from parl.envs.babyai.options import SETTINGS
+
+    if setting in KITCHEN_SETTINGS and setting not in SETTINGS:
+        raise InputError(
+            f"{setting!r} is a kitchen setting: parl data collect-kitchen {setting} OUT collects it"
+            f" (BabyAI settings: {', '.join(SETTINGS)})"
+        )
+    if setting in KITCHEN_SETTINGS:
+        typer.echo(
+            f"collecting the BabyAI {setting} setting (the kitchen's: parl data collect-kitchen"
+            f" {setting})",
+            err=True,
+        )
+
+
 def _run_collection(out: Path, config: object, workers: int, quiet: bool) -> float:
     """Collect (or resume) ``config`` into ``out``; returns the wall seconds."""
     from parl.data.collect import collect as run
@@ -115,6 +134,7 @@ def collect(
     from parl.data.collect import CollectConfig
 
     try:
+        _babyai_setting(setting)
         options = _split(split)
         for key, value in (
             ("min_plan_length", min_plan_length),

@@ -17,11 +17,12 @@ from typing import Any
 
 import numpy as np
 
+from parl.envs import KITCHEN_SETTINGS
 from parl.envs.kitchen.layout import FAMILIES, LOCATIONS, KitchenLayout
 from parl.envs.kitchen.objects import CATEGORIES, COLOUR_NAMES, VARIANTS, ObjectSpec, sample_spec
 from parl.errors import InputError, UnknownWordError
 
-SETTINGS = ("all-objects", "sink")
+SETTINGS = KITCHEN_SETTINGS
 
 
 def parse_pair(text: str) -> tuple[str, str]:
