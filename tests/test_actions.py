@@ -82,3 +82,16 @@ def test_rust_enumerates_the_same_actions(grid_bundle, object_bundle) -> None:
             a = planner.schema.actions[i]
             mask = planner._core.goal_mask(a.verb, [sorted(x) for x in a.args])
             assert mask.nonzero()[0].tolist() == [i]
+
+
+def test_hints_for_an_unknown_argument_word_come_from_the_concepts() -> None:
+    """'purple' is no kitchen colour; the hint must not offer the verb 'place'."""
+    from parl.envs.kitchen import SCHEMA as KITCHEN
+
+    with pytest.raises(SchemaError) as caught:
+        KITCHEN.validate_pattern(AbstractAction.of("pick", "purple bowl"))
+    assert "'purple'" in str(caught.value) and "place" not in str(caught.value)
+    with pytest.raises(SchemaError, match="unknown verb: 'plac' \\(did you mean 'place'"):
+        KITCHEN.validate_pattern(AbstractAction.of("plac", "red bowl"))
+    with pytest.raises(SchemaError, match="did you mean 'green'"):
+        KITCHEN.validate_pattern(AbstractAction.of("pick", "gren bowl"))

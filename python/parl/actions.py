@@ -260,9 +260,13 @@ class ActionSchema:
 
     def validate_pattern(self, pattern: AbstractAction, complete: bool = False) -> None:
         """Check a goal pattern (or, with ``complete``, an action) against the schema."""
-        unknown = [w for w in pattern.words() if w not in self.word_ids]
-        if unknown:
-            raise UnknownWordError(unknown, list(self.vocabulary[1:]))
+        verbs = [v.name for v in self.verbs]
+        if pattern.verb not in self.word_ids:
+            raise UnknownWordError([pattern.verb], verbs, what="verb")
+        unknown = [w for w in pattern.words()[1:] if w not in self.word_ids]
+        if unknown:  # hints from the concepts only: an argument is never a verb
+            concepts = [w for w in self.vocabulary[1:] if w not in verbs]
+            raise UnknownWordError(unknown, concepts)
         verb = self.verb(pattern.verb)
         if len(pattern.args) != len(verb.slots):
             raise SchemaError(
