@@ -136,6 +136,15 @@ def test_other_versions_and_domains_are_refused(tmp_path):
         f.attrs["domain"] = "babyai"
     with pytest.raises(DatasetError, match="mixes"):
         Dataset(out)  # meta.json says kitchen
+    with pytest.raises(DatasetError, match="stores babyai states of shape \\[11, 512, 6\\]"):
+        Dataset(shard)  # the same schema version, but not a BabyAI state
+
+
+def test_the_datasets_state_shapes_are_the_envs():
+    from parl.data.dataset import STATE_SHAPES
+    from parl.envs import babyai, kitchen
+
+    assert STATE_SHAPES == {"babyai": babyai.OBS_SHAPE, "kitchen": kitchen.OBS_SHAPE}
 
 
 def test_bad_configs():

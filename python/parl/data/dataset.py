@@ -60,6 +60,12 @@ def shard_name(i: int) -> str:
 DOMAINS = ("babyai", "kitchen")
 
 
+#: The stored state shape of each domain: ``parl.envs.babyai.OBS_SHAPE`` and
+#: ``parl.envs.kitchen.OBS_SHAPE`` (a test checks they agree), here so that reading a dataset
+#: needs neither env's dependencies.
+STATE_SHAPES = {"babyai": (13, 13, 5), "kitchen": (11, 512, 6)}
+
+
 def _schema(domain: str = "babyai") -> ActionSchema:
     if domain == "babyai":
         from parl.envs.babyai import SCHEMA
@@ -248,6 +254,15 @@ class Dataset:
             raise DatasetError(f"{self.path} mixes dataset domains {sorted(domains)}")
         self.domain: str = domains.pop() if domains else "babyai"
         self.schema: ActionSchema = _schema(self.domain)
+        want = STATE_SHAPES.get(self.domain)
+        for path, f in zip(files, self._files, strict=True):
+            shape = tuple(f["state"].shape[1:])
+            if want is not None and shape != want:
+                self.close()
+                raise DatasetError(
+                    f"{path} stores {self.domain} states of shape {list(shape)}; this parl's"
+                    f" {self.domain} states are {list(want)}"
+                )
 
     @property
     def config(self) -> dict[str, Any]:
