@@ -190,9 +190,10 @@ def run_episodes(
 ) -> list[Episode]:
     """The episodes of ``seeds`` (in that order), ``len(envs)`` at a time.
 
-    The envs are split into two halves that take turns: while one half's waiting episodes are
-    planned in one ``propose_batch`` call on a worker thread (the Rust search releases the GIL,
-    and their model calls share batches), the other half executes its actions in Python. Each
+    The envs are split into two halves, each planned in one ``propose_batch`` call on a worker
+    thread of two (the Rust search releases the GIL and each graph keeps a session per concurrent
+    call, so both halves can be planned at once, and their episodes' model calls share batches);
+    a half whose plans are back executes its actions in Python while the other is planned. Each
     episode is the one :func:`run_episode` gives, since a batched search makes the plans it
     makes root by root, whatever the batch.
     """
@@ -238,10 +239,10 @@ def run_episodes(
     for slot in range(min(len(envs), len(seeds))):
         start(slot)
     queued: deque[tuple[int, list[int], Future[list[Proposal]]]] = deque()
-    with ThreadPoolExecutor(max_workers=1) as worker:
+    with ThreadPoolExecutor(max_workers=2) as worker:
         plan(0)
         plan(1)
-        while queued:  # the worker plans the next half while this one acts
+        while queued:  # a worker plans the other half while this one acts
             half, slots, future = queued.popleft()
             advance(slots, future.result())
             plan(half)
