@@ -121,7 +121,7 @@ def test_vocab_reads_a_parl_data_shard(tmp_path: Path) -> None:
             plan_length=n,
             actions=actions,
             feasible=[True] * n,
-            states=np.zeros((n + 1, 1, 1, 3), np.uint8),
+            states=np.zeros((n + 1, 13, 13, 5), np.uint8),  # a BabyAI state
             low_observations=np.zeros((0, 1, 1, 3), np.uint8),
             low_actions=np.zeros(0, np.int8),
             segments=np.zeros(n + 1, np.int64),
