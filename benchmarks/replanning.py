@@ -120,8 +120,7 @@ def summary(source: ThreeWays, successes: int, tasks: int, args: argparse.Namesp
         },
         "wall_over_model": {n: float(sec[n].sum() / model[n].sum()) for n in VARIANTS},
         "search_over_model": {
-            n: float(sum(s["search_seconds"][n] for s in steps) / model[n].sum())
-            for n in VARIANTS
+            n: float(sum(s["search_seconds"][n] for s in steps) / model[n].sum()) for n in VARIANTS
         },
         "transitions_per_step": {
             n: float(np.mean([s["transitions"][n] for s in steps])) for n in VARIANTS
