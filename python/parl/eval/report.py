@@ -215,9 +215,24 @@ def plot_success(
     ax.set_title(f"BabyAI high-level success ({tasks})")
     ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_chart(fig, Path(path))
     plt.close(fig)
     return path
+
+
+def save_chart(fig: Any, path: Path) -> None:
+    """Write ``fig`` as a 64-colour PNG, atomically: a bar chart has few colours, and the
+    palette image is a third of the full-colour one (results/ stays small)."""
+    import io
+
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=120)
+    image = Image.open(buffer).convert("RGB").quantize(colors=64)
+    tmp = path.with_name(f".{path.name}.tmp")
+    image.save(tmp, format="PNG", optimize=True)
+    tmp.replace(path)
 
 
 def _entry(r: dict[str, Any]) -> dict[str, Any]:
