@@ -196,3 +196,20 @@ def test_reused_renders_give_the_fresh_renders_data():
     finally:
         fresh.close()
         cached.close()
+
+
+def test_a_small_build_splits_its_scenes_among_the_workers(tmp_path):
+    """One shard of 3 scenes on 2 workers: the scenes are split between them and the shard the
+    parent writes holds what one worker collects, in scene order."""
+    cfg = KitchenCollectConfig("sink", 3, seed=7, shard_size=4, camera=CAMERA)
+    out = tmp_path / "split"
+    collect(out, cfg, workers=2, progress=False)
+    expected = [t for s in range(3) for t in collect_scene(_worker_world(), cfg.validated(), s)]
+    with Dataset(out) as ds:
+        assert (
+            len(ds) == len(expected)
+            and json.loads((out / "meta.json").read_text())["num_shards"] == 1
+        )
+        for a, b in zip(expected, ds, strict=True):
+            assert a.actions == b.actions and np.array_equal(a.states, b.states)
+            assert np.array_equal(a.labels, b.labels)

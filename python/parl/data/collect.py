@@ -180,6 +180,10 @@ def collect(directory: str | Path, config: Any, workers: int = 2, progress: bool
         disable=not progress,
         desc=f"{config.setting} -> {directory.name}",
     )
+    if workers > 1 and 0 < len(todo) < workers and hasattr(config, "collect_part"):
+        _collect_parts(directory, config, todo, workers, bar)
+        bar.close()
+        return directory
     jobs = [(config, directory, s) for s in todo]
     if workers <= 1 or len(jobs) <= 1:
         for job in jobs:
@@ -191,3 +195,32 @@ def collect(directory: str | Path, config: Any, workers: int = 2, progress: bool
                 bar.update(n)
     bar.close()
     return directory
+
+
+def _run_part(args: tuple[Any, int, int, int]) -> tuple[int, int, int, list]:
+    config, shard, lo, hi = args
+    return shard, lo, hi, config.collect_part(lo, hi)
+
+
+def _collect_parts(directory: Path, config: Any, todo: list[int], workers: int, bar) -> None:
+    """Fewer shards to do than workers (a small kitchen build): split each shard's scenes
+    among the workers, and write each shard here once all its parts are back (the same shard
+    as one worker writes: its scenes' trajectories in scene order)."""
+    parts: list[tuple[Any, int, int, int]] = []
+    for s in todo:
+        lo, hi = config.shard_range(s)
+        pieces = min(hi - lo, -(-workers // len(todo)))
+        cuts = [lo + (hi - lo) * k // pieces for k in range(pieces + 1)]
+        parts += [(config, s, a, b) for a, b in zip(cuts, cuts[1:], strict=False) if b > a]
+    got: dict[int, dict[int, list]] = {s: {} for s in todo}
+    left = {s: sum(1 for p in parts if p[1] == s) for s in todo}
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(min(workers, len(parts))) as pool:
+        for shard, lo, hi, trajs in pool.imap_unordered(_run_part, parts):
+            got[shard][lo] = trajs
+            left[shard] -= 1
+            bar.update(hi - lo)
+            if not left[shard]:
+                ordered = [t for k in sorted(got[shard]) for t in got[shard][k]]
+                config.write_part_shard(directory, shard, ordered)
+                del got[shard]

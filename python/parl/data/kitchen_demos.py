@@ -96,17 +96,28 @@ class KitchenCollectConfig:
         data["options"] = {"setting": self.setting, **self.options}
         return data
 
-    def collect_shard(self, directory: Path, shard: int) -> int:
-        """Collect and write one shard of scenes; returns its number of scenes."""
+    def shard_range(self, shard: int) -> tuple[int, int]:
+        """The scenes ``lo .. hi`` of ``shard``."""
+        lo = shard * self.shard_size
+        return lo, min(self.num_scenes, lo + self.shard_size)
+
+    def collect_part(self, lo: int, hi: int) -> list[KitchenTrajectory]:
+        """The trajectories of scenes ``lo .. hi`` (in this process's world)."""
+        world = _worker_world()
+        return [t for s in range(lo, hi) for t in collect_scene(world, self, s)]
+
+    def write_part_shard(self, directory: Path, shard: int, trajs: list[KitchenTrajectory]) -> int:
+        """Write ``shard`` from its scenes' trajectories, in scene order; returns its scenes."""
         from parl.data.dataset import shard_name, write_shard
 
-        world = _worker_world()
-        lo = shard * self.shard_size
-        hi = min(self.num_scenes, lo + self.shard_size)
-        trajs = [t for s in range(lo, hi) for t in collect_scene(world, self, s)]
+        lo, hi = self.shard_range(shard)
         attrs = {"shard": shard, "first_index": lo, "config": self.to_json(), "domain": "kitchen"}
         write_shard(directory / shard_name(shard), trajs, attrs)
         return hi - lo
+
+    def collect_shard(self, directory: Path, shard: int) -> int:
+        """Collect and write one shard of scenes; returns its number of scenes."""
+        return self.write_part_shard(directory, shard, self.collect_part(*self.shard_range(shard)))
 
 
 _WORLD: Any = None
