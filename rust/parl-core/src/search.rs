@@ -635,19 +635,17 @@ impl Batcher {
                     out[p] = row[pairs[p].action as usize];
                 }
             }
-            let computed = chunk.len() * num_actions;
-            let mut i = 0;
-            while i < chunk.len() {
-                let si = pairs[chunk[i].0].search;
-                let n = chunk[i..]
-                    .iter()
-                    .take_while(|(start, _)| pairs[*start].search == si)
-                    .count();
-                let stats = &mut searches[si as usize].stats;
-                stats.model_seconds += seconds * n as f64 / chunk.len() as f64;
-                stats.feasibility_batches.push(computed);
-                i += n;
-            }
+            let owners: Vec<u32> = chunk
+                .iter()
+                .map(|&(start, _)| pairs[start].search)
+                .collect();
+            record_call(
+                searches,
+                &owners,
+                seconds,
+                Kind::Feasibility,
+                chunk.len() * num_actions,
+            );
         }
         Ok(out)
     }
@@ -707,21 +705,27 @@ impl Batcher {
                 )));
             }
             out.extend_from_slice(&values);
-            // Apportion the call's time and record its size for each search in it.
-            let mut i = 0;
-            while i < chunk.len() {
-                let si = chunk[i].search;
-                let n = chunk[i..].iter().take_while(|p| p.search == si).count();
-                let stats = &mut searches[si as usize].stats;
-                stats.model_seconds += seconds * n as f64 / chunk.len() as f64;
-                match kind {
-                    Kind::Feasibility => stats.feasibility_batches.push(chunk.len()),
-                    Kind::Transition => stats.transition_batches.push(chunk.len()),
-                }
-                i += n;
-            }
+            let owners: Vec<u32> = chunk.iter().map(|p| p.search).collect();
+            record_call(searches, &owners, seconds, kind, chunk.len());
         }
         Ok(out)
+    }
+}
+
+/// Apportion one model call's `seconds` to the searches in it (`owners`: the search of each of
+/// its rows, grouped) by their share of rows, and record its `size` for each of them.
+fn record_call(searches: &mut [Search<'_>], owners: &[u32], seconds: f64, kind: Kind, size: usize) {
+    let mut i = 0;
+    while i < owners.len() {
+        let si = owners[i];
+        let n = owners[i..].iter().take_while(|&&o| o == si).count();
+        let stats = &mut searches[si as usize].stats;
+        stats.model_seconds += seconds * n as f64 / owners.len() as f64;
+        match kind {
+            Kind::Feasibility => stats.feasibility_batches.push(size),
+            Kind::Transition => stats.transition_batches.push(size),
+        }
+        i += n;
     }
 }
 
