@@ -183,19 +183,19 @@ def evaluate_setting(
     start = time.perf_counter()
     bar = tqdm(seeds, desc=spec.name, unit="task", disable=not progress)
     if envs > 1:
+        done = [0, 0]  # episodes finished, successes
 
         def tick(episode: Episode) -> None:
-            episodes.append(episode)
+            done[0] += 1
+            done[1] += episode.success
             bar.update()
-            bar.set_postfix(success=f"{sum(e.success for e in episodes) / len(episodes):.3f}")
+            bar.set_postfix(success=f"{done[1] / done[0]:.3f}")
 
         pool = [spec.make_env() for _ in range(min(envs, len(seeds)))]
-        episodes = []
-        ordered = run_episodes(
+        episodes = run_episodes(
             pool, seeds, source, replan=replan, max_actions=max_actions, on_episode=tick
         )
         bar.close()
-        episodes = ordered
     else:
         env = spec.make_env()
         for i, s in enumerate(bar):

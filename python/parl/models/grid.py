@@ -321,6 +321,12 @@ def snap(content: torch.Tensor, codebook: torch.Tensor, margin: float) -> torch.
     return nearest.reshape(-1, H, W, k).permute(0, 3, 1, 2)
 
 
+def log_sigmoid(x: torch.Tensor) -> torch.Tensor:
+    """``log sigmoid(x)``, written so that its ONNX graph stays finite (the exported LogSigmoid
+    underflows to log 0 for very negative x, and -inf times a padding mask of 0 is NaN)."""
+    return torch.clamp(x, max=0.0) - torch.log1p(torch.exp(-x.abs()))
+
+
 class GridFeasibility(nn.Module):
     """``f``: latent ``[B, H, W, C]``, action -> feasibility probability ``[B]``.
 
@@ -412,19 +418,21 @@ class GridFeasibility(nn.Module):
         """Per-word matches ``[..., cells, K * heads]`` -> pooled log-product ``[..., heads]``
         (with the reach gate, ``keys [B, cells, C]`` give each cell's facing channel)."""
         x = scores + beta[..., None, :]
-        # log sigmoid, written so that its ONNX graph stays finite (the exported LogSigmoid
-        # underflows to log 0 for very negative x, and -inf * a padding mask of 0 is NaN)
-        log_sigmoid = torch.clamp(x, max=0.0) - torch.log1p(torch.exp(-x.abs()))
-        terms = log_sigmoid * mask[..., None, :]
+        terms = log_sigmoid(x) * mask[..., None, :]
         per_cell = terms.unflatten(-1, (-1, self.heads)).sum(-2)  # [..., cells, heads]
         if self.reach_gate and keys is not None:
-            if self.gate_grad:
-                face = (keys[..., -1].clamp(min=0.0) + GATE_FLOOR).log()  # [B, cells]
-            else:
-                face = keys[..., -1].detach().clamp(min=GATE_FLOOR).log()
+            face = self._log_face(keys)  # [B, cells]
             face = face[:, None, :, None] if per_cell.dim() == 4 else face[..., None]
             per_cell = per_cell + face
         return per_cell.amax(dim=-2)
+
+    def _log_face(self, cells: torch.Tensor) -> torch.Tensor:
+        """The reach gate's log factor per cell, ``[B, cells]``, from the last (facing) channel
+        of ``cells [B, cells, C]``: detached with a hard floor, or with ``reach_gate_grad`` a
+        soft floor the gradient passes."""
+        if self.gate_grad:
+            return (cells[..., -1].clamp(min=0.0) + GATE_FLOOR).log()
+        return cells[..., -1].detach().clamp(min=GATE_FLOOR).log()
 
     def _decide(self, pooled: torch.Tensor, e: torch.Tensor | None) -> torch.Tensor:
         """Logits ``[...]`` from the pooled head scores ``[..., heads]`` (and, unless
@@ -503,15 +511,10 @@ class GridFeasibility(nn.Module):
             hf = self.heads * self.width
             gamma = q[:, :hf].reshape(len(words) * self.heads, self.width)
             x = cells @ gamma.T + q[:, hf:].reshape(-1)  # [B, cells, V * heads]
-            log_sigmoid = torch.clamp(x, max=0.0) - torch.log1p(torch.exp(-x.abs()))
-            per_word = log_sigmoid.unflatten(-1, (len(words), self.heads)).transpose(2, 3)
+            per_word = log_sigmoid(x).unflatten(-1, (len(words), self.heads)).transpose(2, 3)
             per_cell = per_word @ counts.T  # [B, cells, heads, A]
             if self.reach_gate:
-                if self.gate_grad:
-                    face = (cells[..., -1].clamp(min=0.0) + GATE_FLOOR).log()
-                else:
-                    face = cells[..., -1].detach().clamp(min=GATE_FLOOR).log()
-                per_cell = per_cell + face[:, :, None, None]
+                per_cell = per_cell + self._log_face(cells)[:, :, None, None]
             return self._decide(per_cell.amax(dim=1).transpose(1, 2), None)  # [B, A]
         e, gamma, beta = self._condition(actions)  # [A, K * word_dim], [A, heads, width], ...
         if not isinstance(self.keys, nn.Identity):  # fold the key projection into the action side

@@ -90,21 +90,7 @@ class BundleSource:
         start = time.perf_counter()
         plan = self.planner.plan(observation, goal, exclude=list(exclude), settings=self.settings)
         wall = time.perf_counter() - start
-        info: dict[str, Any] = {
-            "wall_seconds": wall,
-            "model_seconds": plan.stats["model_seconds"],
-            "evaluations": plan.stats["evaluations"],
-        }
-        if self.reference and self._model is not None:
-            info.update(self._reference(observation, goal, exclude, list(plan.indices)))
-        return Proposal(
-            plan.actions,
-            plan.scores,
-            plan.score,
-            plan.accepted,
-            plan.stats["total_seconds"],
-            info,
-        )
+        return self._proposal(observation, goal, exclude, plan, wall, plan.stats["total_seconds"])
 
     def propose_batch(self, requests: Sequence[Any]) -> list[Proposal]:
         """Plans of many :class:`parl.planning.closed_loop.Request` in one ``plan_batch``
@@ -118,22 +104,36 @@ class BundleSource:
             excludes=[list(r.exclude) for r in requests],
             settings=self.settings,
         )
-        wall = (time.perf_counter() - start) / len(requests)
-        out = []
-        for r, plan in zip(requests, plans, strict=True):
-            info: dict[str, Any] = {
-                "wall_seconds": wall,
-                "model_seconds": plan.stats["model_seconds"],
-                "evaluations": plan.stats["evaluations"],
-                "batched": len(requests),
-            }
-            if self.reference and self._model is not None:
-                info.update(self._reference(r.observation, r.goal, r.exclude, list(plan.indices)))
-            seconds = plan.stats["total_seconds"] / len(requests)
-            out.append(
-                Proposal(plan.actions, plan.scores, plan.score, plan.accepted, seconds, info)
+        n = len(requests)
+        wall = (time.perf_counter() - start) / n
+        return [
+            self._proposal(
+                r.observation, r.goal, r.exclude, plan, wall, plan.stats["total_seconds"] / n, n
             )
-        return out
+            for r, plan in zip(requests, plans, strict=True)
+        ]
+
+    def _proposal(
+        self,
+        observation: np.ndarray,
+        goal: AbstractAction,
+        exclude: Sequence[AbstractAction],
+        plan: Any,
+        wall: float,
+        seconds: float,
+        batched: int | None = None,
+    ) -> Proposal:
+        """The proposal of ``plan`` with its timing (and, if asked, the reference check)."""
+        info: dict[str, Any] = {
+            "wall_seconds": wall,
+            "model_seconds": plan.stats["model_seconds"],
+            "evaluations": plan.stats["evaluations"],
+        }
+        if batched is not None:
+            info["batched"] = batched
+        if self.reference and self._model is not None:
+            info.update(self._reference(observation, goal, exclude, list(plan.indices)))
+        return Proposal(plan.actions, plan.scores, plan.score, plan.accepted, seconds, info)
 
     def _reference(
         self,
