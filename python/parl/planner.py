@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -23,12 +22,11 @@ MAX_THREADS = 64
 
 
 def machine_threads() -> int:
-    """Most inference threads a planner may use here: the CPUs this process may use (as the Rust
-    core counts them, ``os.cpu_count()`` bounded by affinity and quotas), at most
-    :data:`MAX_THREADS`."""
+    """Most inference threads a planner may use here: the CPUs this process may use (affinity and
+    quotas included), at most :data:`MAX_THREADS`, as the Rust core bounds them (one count)."""
     from parl import _core
 
-    return max(1, min(MAX_THREADS, int(_core.max_threads()), os.cpu_count() or 1))
+    return int(_core.max_threads())
 
 
 @dataclass(frozen=True)
