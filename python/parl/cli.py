@@ -13,6 +13,7 @@ from parl.demo import demo_command
 from parl.errors import InputError, ParlError
 from parl.eval.cli import eval_app
 from parl.language.cli import parse_command, vocab_command
+from parl.policies.cli import policy_app
 from parl.training.cli import export_command, train_command
 
 
@@ -37,6 +38,7 @@ app.command("parse", help="Parse an instruction into its formula.")(parse_comman
 app.command("vocab", help="Discover the action schema of a dataset or formula file.")(vocab_command)
 app.add_typer(data_app, name="data")
 app.add_typer(eval_app, name="eval")
+app.add_typer(policy_app, name="policy")
 app.command("demo", help="Plan a BabyAI test scene in closed loop and write a GIF.")(demo_command)
 app.command("train", help="Train a model from a config under training/.")(train_command)
 app.command("export", help="Export a training checkpoint to a bundle.")(export_command)

@@ -2,9 +2,10 @@
 
 Generates a test task of the model's setting (Key-Door by default: its goal needs at least 5
 abstract actions), plans with the Rust planner at the search settings the bundle stores,
-executes in closed loop with the oracle controller (replanning after every abstract action),
-prints each plan with its scores, and writes a GIF of the episode with the current abstract
-action drawn on each frame.
+executes in closed loop with the oracle controller, or with the learned low-level policy the
+model ships (``--learned-policy``) or another policy bundle (``--policy``), replanning after
+every abstract action; prints each plan with its scores, and writes a GIF of the episode with the
+current abstract action drawn on each frame.
 """
 
 from __future__ import annotations
@@ -56,11 +57,14 @@ def run_demo(
     setting: str | None = None,
     tile_size: int = 24,
     echo=print,
+    policy: str | Path | None = None,
     **overrides: Any,
 ) -> tuple[Episode, Path]:
     """Run one closed-loop episode of ``model`` (a shipped name or a bundle directory; default
     :data:`DEFAULT_MODEL`) on a test task of ``setting`` and write its GIF; keyword
-    ``overrides`` change single search settings. Returns the episode and the GIF's path."""
+    ``overrides`` change single search settings; ``policy`` (a policy bundle, or a model name
+    whose bundle ships one) executes the abstract actions instead of the oracle controller.
+    Returns the episode and the GIF's path."""
     from dataclasses import replace
 
     import parl
@@ -93,7 +97,13 @@ def run_demo(
             f"now: {step.action}  (feasibility {proposal.scores[0]:.2f})",
         ]
 
-    episode = run_episode(env, seed, source, on_step=on_step)
+    executor = None
+    if policy is not None:
+        from parl.policies.runtime import PolicyExecutor, resolve_policy
+
+        executor = PolicyExecutor(resolve_policy(policy))
+        echo(f"low level: the learned policy {executor.policy.path}")
+    episode = run_episode(env, seed, source, on_step=on_step, executor=executor)
     verdict = "success" if episode.success else f"failure ({episode.failure}, {episode.end})"
     env.caption = [env.unwrapped.mission, f"{verdict} after {episode.steps} steps"]
     env.snapshot()
@@ -122,6 +132,16 @@ def demo_command(
     threshold: Annotated[
         float | None, typer.Option(help="accept threshold (default: stored)")
     ] = None,
+    learned_policy: Annotated[
+        bool,
+        typer.Option(
+            "--learned-policy",
+            help="execute abstract actions with the model's shipped low-level policy",
+        ),
+    ] = False,
+    policy: Annotated[
+        Path | None, typer.Option(help="execute abstract actions with this policy bundle")
+    ] = None,
 ) -> None:
     """Plan a BabyAI test scene in closed loop, print the plans, write a GIF of the episode."""
     overrides: dict[str, Any] = {}
@@ -129,4 +149,5 @@ def demo_command(
         overrides["beam_width"] = beam
     if threshold is not None:
         overrides["accept_threshold"] = threshold
-    run_demo(model, out, seed, setting, echo=typer.echo, **overrides)
+    chosen = policy if policy is not None else (model if learned_policy else None)
+    run_demo(model, out, seed, setting, echo=typer.echo, policy=chosen, **overrides)

@@ -292,6 +292,10 @@ class Dataset:
         ao, lo = self._offsets[s]
         return self._files[s], i - int(self._starts[s]), ao, lo
 
+    def shards(self) -> list[h5py.File]:
+        """The open shard files in index order (for readers that slice whole arrays)."""
+        return list(self._files)
+
     def column(self, name: str) -> np.ndarray:
         """One per-trajectory or per-action column over all shards (``plan_length``, ...)."""
         return np.concatenate([f[name][:] for f in self._files]) if self._files else np.zeros(0)

@@ -72,6 +72,9 @@ def _print_summary(name: str, s: dict[str, Any], mode: str) -> None:
         f" planning median {t['median_ms']:.1f} ms, p95 {t['p95_ms']:.1f} ms over {t['count']}"
         " steps"
     )
+    step = s.get("step_time", {})
+    if step.get("count"):
+        line += f"; planning plus execution median {step['median_ms']:.1f} ms"
     if ref["count"]:
         line += (
             f"; reference median {ref['median_ms']:.1f} ms, p95 {ref['p95_ms']:.1f} ms,"
@@ -116,6 +119,13 @@ def run_command(
             help="environments run side by side, all replanned in one batched call (same episodes)"
         ),
     ] = 1,
+    policy: Annotated[
+        str | None,
+        typer.Option(
+            help="execute abstract actions with this learned low-level policy (a policy bundle,"
+            " or a shipped model whose bundle ships one) instead of the oracle controller"
+        ),
+    ] = None,
     out: Annotated[Path, typer.Option(help="results directory")] = RESULTS,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
@@ -127,6 +137,11 @@ def run_command(
     from parl.planning.sources import OracleSource
 
     names = setting or list(EVAL_SETTINGS)
+    executor = None
+    if policy is not None:
+        from parl.policies.runtime import PolicyExecutor, resolve_policy
+
+        executor = PolicyExecutor(resolve_policy(policy))
     if oracle:
         results = [
             evaluate_setting(
@@ -137,6 +152,7 @@ def run_command(
                 source_name="oracle",
                 replan=not open_loop,
                 progress=progress,
+                executor=executor,
             )
             for name in names
         ]
@@ -163,6 +179,7 @@ def run_command(
             replan=not open_loop,
             progress=progress,
             envs=envs,
+            executor=executor,
         )
     for r in results:
         path = write_setting(r, out)

@@ -34,6 +34,7 @@ from parl.planning.closed_loop import (
     FAILURE_KINDS,
     MAX_ABSTRACT_ACTIONS,
     Episode,
+    Executor,
     run_episode,
     run_episodes,
 )
@@ -70,7 +71,9 @@ def summarise(episodes: list[Episode], paper: float | None) -> dict[str, Any]:
     ``repeated_action_share``: of the episodes whose first search found a plan, those whose plan
     repeats an action; ``infeasible_share``: of the executed actions (not cut off by the step
     limit), those the environment could not execute; ``unaccepted_share``: of the searches that
-    found a plan, those scoring below the accept threshold. Rates carry three decimals.
+    found a plan, those scoring below the accept threshold. ``step_time``: a replanning step's
+    planning plus the execution of its action (the controller's or the learned policy's primitive
+    steps, env steps included). Rates carry three decimals.
     """
     n = len(episodes)
     wins = [e for e in episodes if e.success]
@@ -105,6 +108,8 @@ def summarise(episodes: list[Episode], paper: float | None) -> dict[str, Any]:
         "mean_replans": float(np.mean([e.replans for e in episodes])) if episodes else 0.0,
         "planning_steps": len(planned),
         "planning_time": _ms([s.seconds for s in planned]),
+        "execution_time": _ms([s.execution_seconds for s in executed]),
+        "step_time": _ms([s.seconds + s.execution_seconds for s in executed if s.planned]),
         "planning_wall_time": _ms([s.info["wall_seconds"] for s in planned if s.info]),
         "reference_time": _ms([s.info["reference_seconds"] for s in ref]),
         "reference_identical": sum(bool(s.info["identical"]) for s in ref),
@@ -124,6 +129,8 @@ class SettingResult:
     seconds: float = 0.0
     replan: bool = True
     """Closed loop (replanning after every action) or open loop (the first plan only)."""
+    controller: str = "oracle"
+    """What executed the abstract actions: ``oracle`` or the learned policy bundle's path."""
 
     def summary(self) -> dict[str, Any]:
         """:func:`summarise` of the episodes, against the paper's figure for this mode."""
@@ -140,6 +147,7 @@ class SettingResult:
             "title": s.title,
             "options": s.options(),
             "source": self.source,
+            "controller": self.controller,
             "search": self.search,
             "seed": self.seed,
             "seconds": self.seconds,
@@ -161,6 +169,7 @@ def evaluate_setting(
     replan: bool = True,
     progress: bool = True,
     envs: int = 1,
+    executor: Executor | None = None,
 ) -> SettingResult:
     """Run ``num_tasks`` tasks (seeds ``seed + i``) of ``setting``, open loop unless ``replan``.
 
@@ -168,7 +177,8 @@ def evaluate_setting(
     that check to the first tasks (``None``: all). With ``envs > 1`` that many environments run
     side by side and every replanning step plans all of them in one call (the source must have
     ``propose_batch``); the episodes are the same, and each step's planning time is its share of
-    the batched call.
+    the batched call. ``executor`` executes abstract actions (default: the oracle controller;
+    a learned low-level policy: :class:`parl.policies.runtime.PolicyExecutor`).
     """
     spec = eval_setting(setting) if isinstance(setting, str) else setting
     wants_reference = getattr(source, "reference", False)
@@ -193,7 +203,13 @@ def evaluate_setting(
 
         pool = [spec.make_env() for _ in range(min(envs, len(seeds)))]
         episodes = run_episodes(
-            pool, seeds, source, replan=replan, max_actions=max_actions, on_episode=tick
+            pool,
+            seeds,
+            source,
+            replan=replan,
+            max_actions=max_actions,
+            on_episode=tick,
+            executor=executor,
         )
         bar.close()
     else:
@@ -201,7 +217,11 @@ def evaluate_setting(
         for i, s in enumerate(bar):
             if wants_reference:
                 source.reference = reference_tasks is None or i < reference_tasks  # type: ignore[attr-defined]
-            episodes.append(run_episode(env, s, source, replan=replan, max_actions=max_actions))
+            episodes.append(
+                run_episode(
+                    env, s, source, replan=replan, max_actions=max_actions, executor=executor
+                )
+            )
             bar.set_postfix(success=f"{sum(e.success for e in episodes) / len(episodes):.3f}")
     if wants_reference:
         source.reference = True  # type: ignore[attr-defined]
@@ -213,6 +233,7 @@ def evaluate_setting(
         seed,
         time.perf_counter() - start,
         replan,
+        "oracle" if executor is None else str(getattr(executor, "name", type(executor).__name__)),
     )
 
 
@@ -273,6 +294,7 @@ def evaluate_bundle(
     replan: bool = True,
     progress: bool = True,
     envs: int = 1,
+    executor: Executor | None = None,
 ) -> list[SettingResult]:
     """Evaluate one BabyAI bundle on each named setting (see :data:`EVAL_SETTINGS`).
 
@@ -296,6 +318,7 @@ def evaluate_bundle(
             replan=replan,
             progress=progress,
             envs=envs,
+            executor=executor,
         )
         for spec in specs
     ]

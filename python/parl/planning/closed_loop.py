@@ -27,6 +27,9 @@ goal one symbolic step closer, and the planning time.
 
 Failure kinds (:func:`failure_kind`), by cause:
 
+* ``policy failed``: a learned low-level policy failed, at least once, to execute an action the
+  oracle controller could have executed there (by :mod:`parl.envs.babyai.rules`); checked first,
+  since the episode went on from a state the plan had not chosen;
 * ``no plan``: the search found no sequence reaching the goal;
 * ``step limit``: every executed action was feasible and progressed, but 200 steps ran out;
 * ``infeasible plan``: the planner chose an action the environment could not execute;
@@ -36,6 +39,7 @@ Failure kinds (:func:`failure_kind`), by cause:
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -48,7 +52,12 @@ from parl.actions import AbstractAction, ActionSchema
 from parl.planning.sources import BatchPlanSource, PlanSource, Proposal
 
 MAX_ABSTRACT_ACTIONS = 40
-FAILURE_KINDS = ("wrong plan", "infeasible plan", "no plan", "step limit")
+FAILURE_KINDS = ("wrong plan", "infeasible plan", "no plan", "step limit", "policy failed")
+
+#: Executes one abstract action in an env: the oracle controller
+#: (:func:`parl.envs.babyai.execute`) or a learned policy
+#: (:class:`parl.policies.runtime.PolicyExecutor`).
+Executor = Callable[[Any, AbstractAction], Any]
 
 
 @dataclass
@@ -66,6 +75,11 @@ class Step:
     progress: bool = False
     cut_off: bool = False
     """The step limit ended the episode during this action."""
+    execution_seconds: float = 0.0
+    """Wall time of executing the action (controller or learned policy, env steps included)."""
+    executable: bool | None = None
+    """Whether the oracle controller could have executed the action here (the rules say so);
+    ``None`` in files written before it was recorded."""
     info: dict[str, Any] = field(default_factory=dict)
     planned: bool = True
     """Whether the search ran for this step (open loop: only for the first)."""
@@ -98,6 +112,7 @@ class Episode:
         for step in out["trace"]:
             step["scores"] = [round(x, 4) for x in step["scores"]]
             step["seconds"] = round(step["seconds"], 5)
+            step["execution_seconds"] = round(step["execution_seconds"], 5)
             step["info"] = {
                 k: round(v, 5) if isinstance(v, float) else v for k, v in step["info"].items()
             }
@@ -116,9 +131,11 @@ def failure_kind(episode: Episode) -> str | None:
     """The cause of a failed episode (one of :data:`FAILURE_KINDS`), ``None`` for a success."""
     if episode.success:
         return None
+    executed = [s for s in episode.trace if s.action and not s.cut_off]
+    if any(s.executable and not s.feasible for s in executed):
+        return "policy failed"
     if episode.end == "no plan":
         return "no plan"
-    executed = [s for s in episode.trace if s.action and not s.cut_off]
     if any(not s.feasible for s in executed):
         return "infeasible plan"
     if episode.end == "step limit" and all(s.progress for s in executed):
@@ -153,13 +170,15 @@ def run_episode(
     max_actions: int = MAX_ABSTRACT_ACTIONS,
     max_feasible: int | None = None,
     on_step: Callable[[Step, Proposal], None] | None = None,
+    executor: Executor | None = None,
 ) -> Episode:
     """Reset ``env`` (a PARL BabyAI env, possibly wrapped) with ``seed`` and run the episode.
 
     ``replan=False`` runs it open loop. ``on_step`` is called before each action is executed
     with the plan it heads (the demo uses it to caption frames). With ``max_feasible`` the episode
     ends (``"action limit"``) once that many actions were executed successfully (on-policy data
-    collection caps episodes this way).
+    collection caps episodes this way). ``executor`` executes each abstract action (default:
+    the oracle controller).
     """
     episode = episode_steps(
         env,
@@ -169,6 +188,7 @@ def run_episode(
         max_actions=max_actions,
         max_feasible=max_feasible,
         on_step=on_step,
+        executor=executor,
     )
     try:
         request = next(episode)
@@ -187,6 +207,7 @@ def run_episodes(
     replan: bool = True,
     max_actions: int = MAX_ABSTRACT_ACTIONS,
     on_episode: Callable[[Episode], None] | None = None,
+    executor: Executor | None = None,
 ) -> list[Episode]:
     """The episodes of ``seeds`` (in that order), ``len(envs)`` at a time.
 
@@ -212,7 +233,12 @@ def run_episodes(
         while queue:
             index, seed = queue.pop()
             episode = episode_steps(
-                envs[slot], seed, source.schema, replan=replan, max_actions=max_actions
+                envs[slot],
+                seed,
+                source.schema,
+                replan=replan,
+                max_actions=max_actions,
+                executor=executor,
             )
             try:
                 active[slot] = (index, episode, next(episode))
@@ -258,10 +284,11 @@ def episode_steps(
     max_actions: int = MAX_ABSTRACT_ACTIONS,
     max_feasible: int | None = None,
     on_step: Callable[[Step, Proposal], None] | None = None,
+    executor: Executor | None = None,
 ) -> Generator[Request, Proposal, Episode]:
     """One episode as a coroutine: yields each :class:`Request` for a plan, is sent the
     :class:`Proposal`, and returns the :class:`Episode` (see :func:`run_episode`)."""
-    from parl.envs.babyai import execute, goal_action
+    from parl.envs.babyai import execute, goal_action, rules
     from parl.language import goal_from_sentence
 
     u = env.unwrapped
@@ -303,7 +330,10 @@ def episode_steps(
         step.action = str(action)
         if on_step is not None:
             on_step(step, proposal)
-        result = execute(env, action)
+        step.executable = action in rules.feasible_actions(before)
+        t0 = time.perf_counter()
+        result = (executor or execute)(env, action)
+        step.execution_seconds = time.perf_counter() - t0
         step.feasible, step.reason, step.low_steps = result.success, result.reason, result.steps
         step.cut_off = result.truncated
         episode.steps += result.steps

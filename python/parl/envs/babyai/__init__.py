@@ -33,7 +33,7 @@ import gymnasium as gym
 
 from parl.envs.babyai.all_objects import AllObjectsEnv
 from parl.envs.babyai.base import MAX_STEPS, BabyAIEnv, Task
-from parl.envs.babyai.controller import Execution, execute
+from parl.envs.babyai.controller import Execution, achieved, execute, snapshot
 from parl.envs.babyai.key_door import KeyDoorEnv
 from parl.envs.babyai.observation import OBS_SHAPE, observe
 from parl.envs.babyai.options import SETTINGS, SPLITS, TaskOptions, split_options
@@ -93,6 +93,7 @@ __all__ = [
     "Task",
     "TaskOptions",
     "TwoCorridorsEnv",
+    "achieved",
     "describe",
     "execute",
     "goal_action",
@@ -100,5 +101,6 @@ __all__ = [
     "observe",
     "register",
     "shortest_plan",
+    "snapshot",
     "split_options",
 ]

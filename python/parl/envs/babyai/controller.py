@@ -64,6 +64,26 @@ def _concepts(action: AbstractAction) -> tuple[str, str]:
     return colours[0], types[0]
 
 
+def snapshot(u) -> tuple[tuple[int, int], ...]:
+    """What :func:`achieved` compares against: the cells of the doors open before an action."""
+    return tuple(
+        (k % u.width, k // u.width)
+        for k, obj in enumerate(u.grid.grid)
+        if obj is not None and obj.type == "door" and obj.is_open
+    )
+
+
+def achieved(u, action: AbstractAction, before: tuple[tuple[int, int], ...]) -> bool:
+    """Whether ``action`` is done in env ``u``: the named object is carried, or a door of the
+    named colour that was not open in ``before`` (:func:`snapshot`) is open now. The same test
+    decides success for the oracle controller and for a learned low-level policy."""
+    colour, kind = _concepts(action)
+    if kind != "door":
+        held = u.carrying
+        return held is not None and held.type == kind and held.color == colour
+    return any(p not in before and d.is_open for d, p in _find(u, colour, "door"))
+
+
 def _find(u, colour: str, kind: str) -> list[tuple[object, Cell]]:
     out = []
     for k, obj in enumerate(u.grid.grid):
@@ -115,6 +135,7 @@ def execute(env, action: AbstractAction, record: bool = False) -> Execution:
     """
     colour, kind = _concepts(action)
     u = env.unwrapped
+    before = snapshot(u)
     result = Execution(success=False)
     if kind == "door":
         doors = [(d, p) for d, p in _find(u, colour, "door") if not d.is_open]
@@ -126,9 +147,9 @@ def execute(env, action: AbstractAction, record: bool = False) -> Execution:
         if not paths:
             result.reason = "door unreachable"
             return result
-        path, door, pos = min(paths, key=lambda t: len(t[0]))
+        path, _, pos = min(paths, key=lambda t: len(t[0]))
         _run(env, walk_actions(u, path, pos) + [Actions.toggle], result, record)
-        result.success = bool(door.is_open)
+        result.success = achieved(u, action, before)
         result.reason = "" if result.success else "the door stayed locked"
         return result
 
@@ -144,7 +165,7 @@ def execute(env, action: AbstractAction, record: bool = False) -> Execution:
     if not paths:
         result.reason = "object unreachable"
         return result
-    _, obj, pos = min(paths, key=lambda t: len(t[0]))
+    _, _, pos = min(paths, key=lambda t: len(t[0]))
     if u.carrying is not None:
         drop = _drop_plan(u, pos)
         if drop is None:
@@ -161,6 +182,6 @@ def execute(env, action: AbstractAction, record: bool = False) -> Execution:
         result.reason = "object unreachable after the drop"
         return result
     _run(env, walk_actions(u, path, pos) + [Actions.pickup], result, record)
-    result.success = u.carrying is obj
+    result.success = achieved(u, action, before)
     result.reason = "" if result.success else "pick-up failed"
     return result

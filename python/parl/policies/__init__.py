@@ -1,0 +1,1 @@
+"""Learned policies: the FiLM backbone, behaviour cloning, ONNX export and execution."""

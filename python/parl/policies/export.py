@@ -1,0 +1,103 @@
+"""Export a trained policy to a policy bundle: ``policy.onnx`` plus ``policy.json``.
+
+The graph maps ``observation`` float32 ``[batch, H, W, C]`` and ``tokens`` int64
+``[batch, K]`` to ``logits`` float32 ``[batch, num_actions]``; the export is checked against
+torch on held-out samples (or random ones) and refused above :data:`PARITY_TOLERANCE`. The
+manifest records what the policy reads and emits, its training, its supervision and the parity.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from parl.errors import BundleError
+from parl.policies.bc import load_checkpoint, policy_from_checkpoint
+
+FORMAT = "parl-policy/1"
+MANIFEST = "policy.json"
+GRAPH = "policy.onnx"
+PARITY_TOLERANCE = 1e-4
+
+#: Supervision of each sample kind (DESIGN.md, "Supervision"): all from the demonstrations; DAgger
+#: rounds add (b), the oracle controller queried at the states the policy visits.
+SUPERVISION = {"low-level": ["a"], "end-to-end": ["a"], "high-level": ["a"]}
+
+
+def _inputs(cfg: dict[str, Any], n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    h, w = cfg["grid"]
+    obs = np.stack([rng.integers(0, s, (n, h, w)) for s in cfg["channel_sizes"]], -1)
+    tokens = rng.integers(0, cfg["vocab_size"], (n, cfg["max_tokens"]))
+    return obs.astype(np.float32), tokens.astype(np.int64)
+
+
+def export_policy(
+    checkpoint: str | Path, out_dir: str | Path, extra: dict[str, Any] | None = None
+) -> Path:
+    """Write the policy bundle of ``checkpoint`` to ``out_dir``; returns the manifest's path."""
+    import onnxruntime as ort
+
+    ckpt = load_checkpoint(checkpoint)
+    model = policy_from_checkpoint(ckpt)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = ckpt["model_config"]
+    obs, tokens = _inputs(cfg, 64, 0)
+    tmp = out / f".{GRAPH}.tmp"
+    with torch.no_grad():
+        torch.onnx.export(
+            model,
+            (torch.as_tensor(obs[:2]), torch.as_tensor(tokens[:2])),
+            str(tmp),
+            input_names=["observation", "tokens"],
+            output_names=["logits"],
+            dynamic_axes={
+                "observation": {0: "batch"},
+                "tokens": {0: "batch"},
+                "logits": {0: "batch"},
+            },
+            opset_version=17,
+            dynamo=False,
+        )
+        want = model(torch.as_tensor(obs), torch.as_tensor(tokens)).numpy()
+    session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
+    got = session.run(["logits"], {"observation": obs, "tokens": tokens})[0]
+    parity = float(np.abs(got - want).max())
+    if parity > PARITY_TOLERANCE:
+        tmp.unlink()
+        raise BundleError(f"the exported policy differs from torch by {parity:.2e}")
+    os.replace(tmp, out / GRAPH)
+    from parl.policies.samples import PRIMITIVE_ACTIONS
+
+    manifest = {
+        "format": FORMAT,
+        "kind": ckpt["kind"],
+        "graph": GRAPH,
+        "model_config": cfg,
+        "vocabulary": ckpt["vocabulary"],
+        "observation_shape": [*cfg["grid"], len(cfg["channel_sizes"])],
+        "max_tokens": cfg["max_tokens"],
+        "actions": list(PRIMITIVE_ACTIONS) if ckpt["kind"] != "high-level" else None,
+        "supervision": SUPERVISION[ckpt["kind"]]
+        + (["b"] if ckpt["config"].get("dagger_rounds") else []),
+        "training": {
+            "config": ckpt["config"],
+            "data": ckpt["data"],
+            "epochs": ckpt["epoch"],
+            "seconds": round(float(ckpt["train_seconds"]), 1),
+            "history": ckpt["history"],
+        },
+        "parity_max_abs": parity,
+        **(extra or {}),
+    }
+    path = out / MANIFEST
+    tmp_manifest = out / f".{MANIFEST}.tmp"
+    tmp_manifest.write_text(json.dumps(manifest, indent=1) + "\n")
+    os.replace(tmp_manifest, path)
+    return path

@@ -1,0 +1,266 @@
+"""The learned low-level policy: samples, behaviour cloning, export, closed-loop execution."""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from parl.data.collect import CollectConfig, collect
+from parl.data.dataset import Dataset
+from parl.envs.babyai import SCHEMA, execute, make, shortest_plan
+from parl.errors import BundleError, InputError
+from parl.eval.tasks import VALIDATION_SEED, eval_setting
+from parl.planning.closed_loop import run_episode
+from parl.planning.sources import OracleSource
+from parl.policies.bc import BCConfig, load_checkpoint, policy_from_checkpoint, save_checkpoint
+from parl.policies.bc import train as train_policy
+from parl.policies.export import export_policy
+from parl.policies.film import FiLMConfig, FiLMPolicy
+from parl.policies.runtime import PolicyExecutor, load_policy
+from parl.policies.samples import DONE, low_level_samples, split_by_trajectory
+from parl.policies.skills import skill_success
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    path = tmp_path_factory.mktemp("policy-data") / "kd"
+    options = {"min_plan_length": 1, "max_plan_length": 1}
+    collect(path, CollectConfig("key-door", 40, seed=7, options=options), 1, progress=False)
+    return path
+
+
+@pytest.fixture(scope="module")
+def tiny_policy(tiny_dataset, tmp_path_factory):
+    """A policy trained to fit the tiny dataset, and its exported bundle."""
+    run = tmp_path_factory.mktemp("policy-run")
+    cfg = BCConfig(
+        name="tiny",
+        dataset=str(tiny_dataset),
+        out_dir=str(run),
+        epochs=60,
+        batch_size=32,
+        lr=2e-3,
+        val_fraction=0.1,
+        progress=False,
+        model=FiLMConfig(channels=16, hidden=128),
+    )
+    last = train_policy(cfg)
+    bundle = run / "bundle"
+    export_policy(last, bundle)
+    return last, bundle
+
+
+def test_samples_label_every_low_step_and_end_each_segment_with_done(tiny_dataset):
+    s = low_level_samples(tiny_dataset)
+    with Dataset(tiny_dataset) as ds:
+        trajectories = list(ds)
+    steps = sum(t.num_steps for t in trajectories)
+    actions = sum(len(t.actions) for t in trajectories)
+    assert len(s) == steps + actions  # one done sample per abstract action
+    assert s.observations.shape[1:] == (13, 13, 5) and s.observations.dtype == np.uint8
+    assert int((s.targets == DONE).sum()) == actions  # the controller never emits done itself
+    t = trajectories[0]
+    rows = np.flatnonzero(s.trajectory == 0)
+    lo, hi = int(t.segments[0]), int(t.segments[1])
+    np.testing.assert_array_equal(s.targets[rows[: hi - lo]], t.low_actions[lo:hi])
+    np.testing.assert_array_equal(s.observations[rows[hi - lo]], t.states[1])
+    assert s.targets[rows[hi - lo]] == DONE
+    assert (s.tokens[rows[: hi - lo + 1]] == SCHEMA.tokens(t.actions[0])).all()
+    train, val = split_by_trajectory(s, 0.2, 0)
+    assert not set(s.trajectory[train]) & set(s.trajectory[val]) and len(val) > 0
+
+
+def test_behaviour_cloning_fits_a_tiny_dataset(tiny_policy):
+    last, _ = tiny_policy
+    history = load_checkpoint(last)["history"]
+    assert history[-1]["train_loss"] < 0.5 * history[0]["train_loss"]
+    ckpt = load_checkpoint(last)
+    model = policy_from_checkpoint(ckpt)
+    s = low_level_samples(ckpt["config"]["dataset"])
+    with torch.no_grad():
+        pred = model(torch.as_tensor(s.observations), torch.as_tensor(s.tokens)).argmax(1)
+    assert float((pred.numpy() == s.targets).mean()) > 0.9
+
+
+def test_training_resumes_where_it_stopped(tiny_dataset, tmp_path):
+    cfg = BCConfig(
+        name="r",
+        dataset=str(tiny_dataset),
+        out_dir=str(tmp_path / "r"),
+        epochs=3,
+        progress=False,
+        max_trajectories=10,
+        model=FiLMConfig(channels=8, hidden=16, dilations=(1, 2)),
+    )
+    whole = load_checkpoint(train_policy(cfg))
+    split_cfg = BCConfig(**{**cfg.__dict__, "out_dir": str(tmp_path / "s")})
+    train_policy(split_cfg, stop_after=2)
+    resumed = load_checkpoint(train_policy(split_cfg, resume=True))
+    assert resumed["epoch"] == 3
+    for k, v in whole["model"].items():
+        torch.testing.assert_close(resumed["model"][k], v)
+
+
+def test_export_matches_torch(tiny_policy):
+    last, bundle = tiny_policy
+    model = policy_from_checkpoint(load_checkpoint(last))
+    policy = load_policy(bundle)
+    manifest = json.loads((bundle / "policy.json").read_text())
+    assert manifest["parity_max_abs"] <= 1e-4 and manifest["supervision"] == ["a"]
+    env = make("key-door")
+    obs = []
+    for seed in range(4):
+        env.reset(seed=seed)
+        obs.append(env.unwrapped.last_obs.astype(np.float32))
+    obs = np.stack(obs)
+    tokens = np.asarray([SCHEMA.tokens(a) for a in SCHEMA.actions[:4]], np.int64)
+    with torch.no_grad():
+        want = model(torch.as_tensor(obs), torch.as_tensor(tokens)).numpy()
+    np.testing.assert_allclose(policy.logits(obs, tokens), want, atol=1e-4)
+
+
+def test_the_fitted_policy_executes_training_actions(tiny_policy, tiny_dataset):
+    _, bundle = tiny_policy
+    executor = PolicyExecutor(bundle)
+    env = make("key-door", min_plan_length=1, max_plan_length=1)
+    with Dataset(tiny_dataset) as ds:
+        seeds = [t.seed for t in ds if t.success and not t.failure][:10]
+    done = 0
+    for seed in seeds:
+        env.reset(seed=seed)
+        plan = shortest_plan(env.unwrapped)
+        result = executor(env, plan[0])
+        done += result.success
+    assert done >= 7, f"the fitted policy executed {done}/10 of its training actions"
+
+
+def _constant_policy(tmp_path, action: int):
+    """A policy bundle whose logits always pick ``action``."""
+    cfg = FiLMConfig(channels=4, hidden=8, dilations=(1,))
+    model = FiLMPolicy(cfg)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.zero_()
+        model.logits.bias[action] = 10.0
+    ckpt = tmp_path / "const.pt"
+    save_checkpoint(
+        ckpt,
+        {
+            "kind": "low-level",
+            "model_config": cfg.to_json(),
+            "vocabulary": list(SCHEMA.vocabulary),
+            "config": {},
+            "data": {},
+            "epoch": 0,
+            "model": model.state_dict(),
+            "history": [],
+            "train_seconds": 0.0,
+        },
+    )
+    export_policy(ckpt, tmp_path / f"const-{action}")
+    return tmp_path / f"const-{action}"
+
+
+@pytest.mark.parametrize("action", [DONE, 2])  # says done at once / walks forward for ever
+def test_a_policy_that_always_fails_ends_the_episode_with_a_clear_outcome(tmp_path, action):
+    executor = PolicyExecutor(_constant_policy(tmp_path, action), max_steps=16)
+    env = make("key-door", min_plan_length=3, max_plan_length=3)
+    t0 = time.perf_counter()
+    episode = run_episode(env, 5, OracleSource(), executor=executor)
+    assert time.perf_counter() - t0 < 30
+    assert not episode.success and episode.failure == "policy failed"
+    failed = [s for s in episode.trace if s.action and not s.feasible]
+    assert failed and all(s.executable for s in failed)
+    reason = failed[0].reason
+    assert ("stopped" in reason) if action == DONE else ("gave up" in reason or "step" in reason)
+
+
+def test_the_oracle_controller_never_counts_as_a_policy_failure():
+    env = make("two-corridors")
+    for seed in range(3):
+        episode = run_episode(env, seed, OracleSource())
+        assert episode.success and episode.failure is None
+        assert all(s.executable for s in episode.trace if s.action)
+
+
+def test_skill_report_counts_each_plan_action(tiny_policy):
+    _, bundle = tiny_policy
+    report = skill_success(bundle, "key-door", tasks=2)
+    trials = sum(r["trials"] for r in report["per_kind"].values())
+    env = eval_setting("key-door").make_env()
+    expected = 0
+    for seed in (VALIDATION_SEED, VALIDATION_SEED + 1):
+        env.reset(seed=seed)
+        expected += len(shortest_plan(env.unwrapped))
+    assert trials == expected
+    for row in report["per_kind"].values():
+        assert 0.0 <= row["rate"] <= 1.0 and row["ci"][0] <= row["rate"] <= row["ci"][1]
+
+
+def test_bad_policy_input_is_refused_clearly(tiny_policy, grid_bundle, tmp_path):
+    _, bundle = tiny_policy
+    policy = load_policy(bundle)
+    with pytest.raises(InputError, match="observations"):
+        policy.logits(np.zeros((1, 7, 7, 3), np.float32), np.zeros((1, 4), np.int64))
+    with pytest.raises(InputError, match="tokens"):
+        policy.logits(np.zeros((1, 13, 13, 5), np.float32), np.zeros((1, 2), np.int64))
+    with pytest.raises(InputError, match="NaN"):
+        policy.logits(np.full((1, 13, 13, 5), np.nan, np.float32), np.zeros((1, 4), np.int64))
+    with pytest.raises(BundleError, match="not a parl policy bundle"):
+        load_policy(grid_bundle)
+    with pytest.raises(BundleError, match="policy bundle"):
+        load_policy(tmp_path)
+    with pytest.raises(InputError, match="kind"):
+        BCConfig.from_dict({"kind": "nonsense"})
+    with pytest.raises(InputError, match="unknown \\[model\\] keys: grid"):
+        BCConfig.from_dict({"model": {"grid": [7, 7]}})
+
+
+def test_expert_action_is_the_controllers_next_step_then_done():
+    from parl.envs.babyai import snapshot
+    from parl.policies.dagger import expert_action
+
+    env = make("key-door", min_plan_length=3, max_plan_length=3)
+    env.reset(seed=11)
+    action = shortest_plan(env.unwrapped)[0]
+    before = snapshot(env.unwrapped)
+    trial = copy.deepcopy(env)
+    result = execute(trial, action)
+    for low in result.actions:  # along the controller's own segment, it names each next step
+        assert expert_action(env, action, before) == low
+        env.step(low)
+    assert expert_action(env, action, before) == DONE
+
+
+def test_dagger_rounds_add_oracle_labelled_states_and_resume(tiny_dataset, tmp_path):
+    cfg = BCConfig(
+        name="d",
+        dataset=str(tiny_dataset),
+        out_dir=str(tmp_path / "d"),
+        epochs=1,
+        dagger_rounds=2,
+        dagger_tasks=3,
+        max_policy_steps=8,
+        progress=False,
+        max_trajectories=10,
+        model=FiLMConfig(channels=8, hidden=16, dilations=(1, 2)),
+    )
+    whole = load_checkpoint(train_policy(cfg))
+    rounds = [h for h in whole["history"] if "dagger_round" in h]
+    assert [h["dagger_round"] for h in rounds] == [1, 2]
+    assert all(h["dagger_samples"] > 0 and 0.0 <= h["agreement"] <= 1.0 for h in rounds)
+    assert len(whole["data"]["dagger"]) == 2
+    split_cfg = BCConfig(**{**cfg.__dict__, "out_dir": str(tmp_path / "s")})
+    train_policy(split_cfg, stop_after=2)  # the BC epoch and the first round
+    resumed = load_checkpoint(train_policy(split_cfg, resume=True))
+    for k, v in whole["model"].items():
+        torch.testing.assert_close(resumed["model"][k], v)
+    manifest = json.loads(export_policy(tmp_path / "d" / "last.pt", tmp_path / "b").read_text())
+    assert manifest["supervision"] == ["a", "b"]
+    with pytest.raises(InputError, match="low-level"):
+        BCConfig.from_dict({"kind": "high-level", "dagger_rounds": 1})
