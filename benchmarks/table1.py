@@ -1,14 +1,13 @@
-"""Table 1 ("high only") from the results directories of each supervision row.
+"""Table 1 of the paper, complete, from the row directories under ``results/babyai``.
 
-Each row directory holds what ``parl eval run ... --out DIR`` (and ``--open-loop``) wrote, with
-its ``summary.json``; this script reads them and writes ``table1.md`` beside them: success with
-95% Wilson intervals per setting, with and without replanning, against the paper, each row
-labelled with the supervision of its bundles (from their manifests).
+    python benchmarks/table1.py [results/babyai]
 
-    python benchmarks/table1.py results/babyai "headline=(a)+(b)" "reach-targets=(a)+(b)+(c)"
-
-Each row is ``DIR=SUPERVISION``; where a row's bundles can be opened, their declared supervision
-must match (a mismatch is an error, not a relabelled row).
+Every row reads the ``summary.json`` that ``parl eval run ... --out DIR`` (our rows) or
+``parl baselines evaluate ... --out DIR`` (the baselines) wrote, and the script writes
+``table1.md``, ``table1.json`` and ``table1.png`` beside them: success with its 95% Wilson
+interval and the number of test tasks per column, the paper's figure, and each row's supervision.
+Where a row's bundles can be opened, their declared supervision must match the row's (a mismatch
+is an error, not a relabelled row). A row whose directory is missing prints "not run".
 """
 
 from __future__ import annotations
@@ -16,100 +15,227 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from parl.bundle import load_bundle
 from parl.errors import ParlError
 from parl.eval.tasks import EVAL_SETTINGS
 
-MODES = {"settings": "with replanning", "open_loop": "without replanning"}
+SUPERVISION = (
+    "Supervision: (a) segmented demonstrations and failure trajectories; (b) simulator-queried"
+    " labels (every action's outcome from visited states; for the low-level policy, the oracle"
+    " controller's next step at the states the policy visits); (c) privileged reachability"
+    " targets (ablation only); reward: the environment's sparse reward on training tasks (A2C)."
+)
 
 
-def _cell(entry: dict | None) -> str:
+@dataclass(frozen=True)
+class Row:
+    """One row: its label, its directory under the root, the mode it reads, its supervision."""
+
+    label: str
+    directory: str
+    mode: str  # "settings" (with replanning / closed loop) or "open_loop"
+    supervision: str
+    paper: tuple[float | None, ...] | None = None  # per column, in EVAL_SETTINGS order
+    check: str | None = None  # the label the row's bundles must declare (None: not checked)
+
+
+ROWS = (
+    Row("End-to-End BC", "baselines/end-to-end-bc", "settings", "(a)", (0.0, 0.0, 0.0, 0.0)),
+    Row("End-to-End A2C", "baselines/end-to-end-a2c", "settings", "reward", (0.0,) * 4),
+    Row(
+        "Ours (high + low)",
+        "high-low",
+        "settings",
+        "(a)+(b)",
+        (0.45, 0.39, 0.52, 0.27),
+        "(a)+(b)",
+    ),
+    Row("High-Level BC", "baselines/high-level-bc", "settings", "(a)", (0.0,) * 4),
+    Row("High-Level A2C", "baselines/high-level-a2c", "settings", "reward", (0.27, 0.0, 0.44, 0.0)),
+    Row("Ours (high only)", "headline", "settings", "(a)+(b)", (0.87, 0.89, 0.94, 0.91), "(a)+(b)"),
+    Row(
+        "Ours (high only), without replanning",
+        "headline",
+        "open_loop",
+        "(a)+(b)",
+        (None, 0.65, None, None),
+        "(a)+(b)",
+    ),
+    Row("Ours (high only), demonstrations only", "demonstrations-only", "settings", "(a)"),
+    Row(
+        "Ours (high only), demonstrations only, without replanning",
+        "demonstrations-only",
+        "open_loop",
+        "(a)",
+    ),
+    Row(
+        "Ablation: reachability targets",
+        "reach-targets",
+        "settings",
+        "(a)+(b)+(c)",
+        None,
+        "(a)+(b)+(c)",
+    ),
+    Row(
+        "Ablation: reachability targets, without replanning",
+        "reach-targets",
+        "open_loop",
+        "(a)+(b)+(c)",
+        None,
+        "(a)+(b)+(c)",
+    ),
+)
+
+#: The rows drawn in the chart (the paper's six).
+CHARTED = ROWS[:6]
+
+
+def _entries(root: Path, row: Row) -> list[dict[str, Any] | None]:
+    path = root / row.directory / "summary.json"
+    if not path.is_file():
+        return [None] * len(EVAL_SETTINGS)
+    found = json.loads(path.read_text()).get(row.mode, {})
+    entries = [found.get(name) for name in EVAL_SETTINGS]
+    if row.check is not None:
+        for e in entries:
+            source = (e or {}).get("source", "")
+            if not source.startswith("bundle "):
+                continue
+            try:
+                declared = load_bundle(source.removeprefix("bundle ")).manifest.get(
+                    "supervision", {}
+                )
+            except ParlError:
+                continue  # a bundle that lives elsewhere (runs/ of another machine)
+            label = declared.get("label")
+            if label is not None and label != row.check:
+                raise SystemExit(f"{row.label}: {source} declares {label}, not {row.check}")
+    return entries
+
+
+def _cell(entry: dict[str, Any] | None) -> str:
     if entry is None:
         return "not run"
     lo, hi = entry["success_ci"]
     return f"{entry['success_rate']:.3f} [{lo:.3f}, {hi:.3f}] (n={entry['tasks']})"
 
 
-def _check_supervision(row: str, label: str, entries: list[dict]) -> None:
-    """Refuse a row whose bundles (where they can be opened) declare another supervision."""
-    for e in entries:
-        path = e.get("source", "").removeprefix("bundle ")
-        try:
-            declared = load_bundle(path).manifest.get("supervision", {}).get("label")
-        except ParlError:
-            continue  # a bundle that lives elsewhere (runs/ of another machine)
-        if declared is not None and declared != label:
-            raise SystemExit(f"row {row}: {path} declares supervision {declared}, not {label}")
+def build(root: Path) -> dict[str, Any]:
+    """The table as data: every row's cells, the paper's figures, and each row's extras."""
+    rows = []
+    for row in ROWS:
+        entries = _entries(root, row)
+        rows.append(
+            {
+                "label": row.label,
+                "directory": row.directory,
+                "mode": row.mode,
+                "supervision": row.supervision,
+                "paper": list(row.paper) if row.paper else None,
+                "cells": {
+                    name: None
+                    if e is None
+                    else {
+                        "success_rate": e["success_rate"],
+                        "success_ci": e["success_ci"],
+                        "successes": e["successes"],
+                        "tasks": e["tasks"],
+                        **{
+                            k: e[k]
+                            for k in ("repeated_action_share", "infeasible_share", "failure_kinds")
+                            if k in e
+                        },
+                        **(
+                            {"step_median_ms": e["step_time"]["median_ms"]}
+                            if e.get("step_time", {}).get("count")
+                            else {}
+                        ),
+                    }
+                    for name, e in zip(EVAL_SETTINGS, entries, strict=True)
+                },
+            }
+        )
+    return {"columns": {n: s.title for n, s in EVAL_SETTINGS.items()}, "rows": rows}
 
 
-def _extra(entry: dict | None) -> str:
-    if entry is None:
-        return ""
-    t = entry["planning_time"]["median_ms"]
-    return (
-        f"repeat {entry['repeated_action_share']:.3f}, infeasible {entry['infeasible_share']:.3f},"
-        f" median {t:.1f} ms"
-    )
-
-
-def table(root: Path, rows: list[str]) -> str:
-    names = list(EVAL_SETTINGS)
-    head = "| Row | Supervision | Mode | " + " | ".join(EVAL_SETTINGS[n].title for n in names)
-    lines = [head + " |", "|" + "---|" * (3 + len(names))]
-    for mode, label in MODES.items():
-        paper = [
-            EVAL_SETTINGS[n].paper if mode == "settings" else EVAL_SETTINGS[n].paper_open_loop
-            for n in names
-        ]
-        cells = ["" if p is None else f"{p:.2f}" for p in paper]
-        lines.append(f"| Paper (Ours, high only) | (a) | {label} | " + " | ".join(cells) + " |")
-    details = []
-    for spec in rows:
-        row, _, sup = spec.partition("=")
-        summary = json.loads((root / row / "summary.json").read_text())
-        for mode, label in MODES.items():
-            found = summary.get(mode, {})
-            entries = [found.get(n) for n in names]
-            _check_supervision(row, sup, [e for e in entries if e])
-            lines.append(
-                f"| {row} | {sup} | {label} | " + " | ".join(_cell(e) for e in entries) + " |"
-            )
-            details += [
-                f"- {row}, {label}, {n}: {_extra(e)}"
-                for n, e in zip(names, entries, strict=True)
-                if e
-            ]
+def markdown(table: dict[str, Any]) -> str:
+    names = list(table["columns"])
+    head = "| Row | Supervision | " + " | ".join(table["columns"].values()) + " |"
+    lines = [head, "|" + "---|" * (2 + len(names))]
+    for row in table["rows"]:
+        cells = [_cell(row["cells"][n]) for n in names]
+        lines.append(f"| {row['label']} | {row['supervision']} | " + " | ".join(cells) + " |")
+        if row["paper"]:
+            paper = ["" if p is None else f"{p:.2f}" for p in row["paper"]]
+            lines.append(f"| *paper: {row['label']}* | | " + " | ".join(paper) + " |")
     return "\n".join(
         [
-            "# Table 1, high only (oracle controller)",
+            "# Table 1 (BabyAI)",
             "",
-            "Success [95% Wilson interval] (number of test tasks). Supervision: (a) segmented"
-            " demonstrations and failure trajectories; (b) simulator-queried outcomes of actions"
-            " from visited states; (c) privileged reachability targets (ablation only).",
+            "Success [95% Wilson interval] (number of test tasks), each row under its paper"
+            " figure's row in italics. High-only rows execute abstract actions with the oracle"
+            " controller; high + low with the learned low-level policy. " + SUPERVISION,
             "",
             *lines,
             "",
-            "Per cell: share of first plans repeating an action, share of executed actions that"
-            " were infeasible, planning median:",
-            "",
-            *details,
-            "",
         ]
     )
+
+
+def chart(table: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from parl.eval.report import save_chart
+
+    names = list(table["columns"])
+    rows = [r for r in table["rows"] if r["label"] in {c.label for c in CHARTED}]
+    width = 0.8 / len(rows)
+    fig, ax = plt.subplots(figsize=(10, 4))
+    x = np.arange(len(names))
+    for i, row in enumerate(rows):
+        rates = [row["cells"][n]["success_rate"] if row["cells"][n] else 0.0 for n in names]
+        err = [
+            [r - row["cells"][n]["success_ci"][0], row["cells"][n]["success_ci"][1] - r]
+            if row["cells"][n]
+            else [0.0, 0.0]
+            for n, r in zip(names, rates, strict=True)
+        ]
+        pos = x - 0.4 + width * (i + 0.5)
+        ax.bar(pos, rates, width, yerr=np.array(err).T, capsize=2, label=row["label"])
+        if row["paper"]:
+            ax.scatter(pos, row["paper"], marker="_", color="black", s=80, zorder=3)
+    ax.set_xticks(x, [table["columns"][n] for n in names], fontsize=8)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success (95% Wilson interval); black: paper")
+    ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.12))
+    fig.tight_layout()
+    save_chart(fig, path)
+    plt.close(fig)
+
+
+def _write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("root", type=Path, help="the directory holding the row directories")
-    parser.add_argument("rows", nargs="+", help="DIR=SUPERVISION per row, in table order")
+    parser.add_argument("root", type=Path, nargs="?", default=Path("results/babyai"))
     args = parser.parse_args()
-    text = table(args.root, args.rows)
-    out = args.root / "table1.md"
-    tmp = out.with_name(".table1.md.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, out)
+    table = build(args.root)
+    text = markdown(table)
+    _write(args.root / "table1.md", text)
+    _write(args.root / "table1.json", json.dumps(table, indent=1) + "\n")
+    chart(table, args.root / "table1.png")
     print(text)
 
 

@@ -139,20 +139,12 @@ def test_the_fitted_policy_executes_training_actions(tiny_policy, tiny_dataset):
     assert done >= 7, f"the fitted policy executed {done}/10 of its training actions"
 
 
-def _constant_policy(tmp_path, action: int):
-    """A policy bundle whose logits always pick ``action``."""
-    cfg = FiLMConfig(channels=4, hidden=8, dilations=(1,))
-    model = FiLMPolicy(cfg)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.zero_()
-        model.logits.bias[action] = 10.0
-    ckpt = tmp_path / "const.pt"
+def _checkpoint(path, model: FiLMPolicy) -> None:
     save_checkpoint(
-        ckpt,
+        path,
         {
             "kind": "low-level",
-            "model_config": cfg.to_json(),
+            "model_config": model.cfg.to_json(),
             "vocabulary": list(SCHEMA.vocabulary),
             "config": {},
             "data": {},
@@ -162,6 +154,36 @@ def _constant_policy(tmp_path, action: int):
             "train_seconds": 0.0,
         },
     )
+
+
+@pytest.mark.parametrize("head", ["flatten", "agent"])
+def test_both_heads_export_to_onnx_that_matches_torch_on_real_states(tmp_path, head):
+    torch.manual_seed(0)
+    model = FiLMPolicy(FiLMConfig(head=head, channels=8, hidden=16, propagation_steps=12)).eval()
+    _checkpoint(tmp_path / "p.pt", model)
+    policy = load_policy(export_policy(tmp_path / "p.pt", tmp_path / "b").parent)
+    env = make("two-corridors")
+    obs, tokens = [], []
+    for seed in range(6):
+        env.reset(seed=seed)
+        obs.append(env.unwrapped.last_obs.astype(np.float32))
+        tokens.append(SCHEMA.tokens(SCHEMA.actions[seed]))
+    obs, tokens = np.stack(obs), np.asarray(tokens, np.int64)
+    with torch.no_grad():
+        want = model(torch.as_tensor(obs), torch.as_tensor(tokens)).numpy()
+    np.testing.assert_allclose(policy.logits(obs, tokens), want, atol=1e-4)
+
+
+def _constant_policy(tmp_path, action: int):
+    """A policy bundle whose logits always pick ``action``."""
+    cfg = FiLMConfig(channels=4, hidden=8, dilations=(1,))
+    model = FiLMPolicy(cfg)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.zero_()
+        model.logits.bias[action] = 10.0
+    ckpt = tmp_path / "const.pt"
+    _checkpoint(ckpt, model)
     export_policy(ckpt, tmp_path / f"const-{action}")
     return tmp_path / f"const-{action}"
 

@@ -236,7 +236,12 @@ def save_chart(fig: Any, path: Path) -> None:
 
 
 def _entry(r: dict[str, Any]) -> dict[str, Any]:
-    return {"search": r.get("search"), "source": r["source"], **r["summary"]}
+    return {
+        "search": r.get("search"),
+        "source": r["source"],
+        "controller": r.get("controller", "oracle"),
+        **r["summary"],
+    }
 
 
 def write_summary(out_dir: str | Path) -> dict[str, Path]:
@@ -253,11 +258,18 @@ def write_summary(out_dir: str | Path) -> dict[str, Path]:
     paths = {"summary": _write(out / "summary.json", json.dumps(summary, indent=1))}
     md = ["# BabyAI results", ""]
     if results:
+        controllers = sorted({r.get("controller", "oracle") for r in results})
+        executed_by = (
+            "oracle controller"
+            if controllers == ["oracle"]
+            else f"abstract actions executed by {', '.join(controllers)}"
+        )
+        row = "Ours (high only)" if controllers == ["oracle"] else "Ours (high + low)"
         md += [
-            "High-level success over test tasks (oracle controller, replanning after every"
+            f"Success over test tasks ({executed_by}, replanning after every"
             " abstract action, a failed action masked at the next root, a plan below the accept"
-            " threshold executed anyway), against the paper's"
-            f' Table 1 "Ours (high only)"; target {TARGET}. 95% CI: the Wilson interval. Shares:'
+            f' threshold executed anyway), against the paper\'s Table 1 "{row}"; target {TARGET}.'
+            " 95% CI: the Wilson interval. Shares:"
             " first plans repeating an abstract action, executed actions the environment could"
             " not execute, plans scoring below the accept threshold. Planning times are per"
             " replanning step (Rust: the search's own total, encoding included; reference: the"

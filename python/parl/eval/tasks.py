@@ -36,6 +36,8 @@ class EvalSetting:
     """The paper's success rate with replanning."""
     paper_open_loop: float | None = None
     """The paper's success rate without replanning, where it reports one."""
+    paper_high_low: float | None = None
+    """The paper's "Ours (high + low)": its learned low-level policy in place of the oracle."""
 
     def options(self) -> dict[str, Any]:
         from parl.envs.babyai import split_options
@@ -49,16 +51,31 @@ class EvalSetting:
         return make(self.setting, **self.options(), **kwargs)
 
 
-#: The four columns of Table 1, in its order (paper: "Ours (high only)").
+#: The four columns of Table 1, in its order (paper: "Ours (high only)", without replanning
+#: where reported, and "Ours (high + low)").
 EVAL_SETTINGS: dict[str, EvalSetting] = {
     s.name: s
     for s in (
-        EvalSetting("key-door", "key-door", "longer-steps", "Key-Door (longer steps)", 0.87),
         EvalSetting(
-            "all-objects", "all-objects", "longer-steps", "All-Objects (longer steps)", 0.89, 0.65
+            "key-door", "key-door", "longer-steps", "Key-Door (longer steps)", 0.87, None, 0.45
         ),
         EvalSetting(
-            "two-corridors", "two-corridors", "longer-steps", "Two-Corridors (longer steps)", 0.94
+            "all-objects",
+            "all-objects",
+            "longer-steps",
+            "All-Objects (longer steps)",
+            0.89,
+            0.65,
+            0.39,
+        ),
+        EvalSetting(
+            "two-corridors",
+            "two-corridors",
+            "longer-steps",
+            "Two-Corridors (longer steps)",
+            0.94,
+            None,
+            0.52,
         ),
         EvalSetting(
             "all-objects-red-key",
@@ -66,6 +83,8 @@ EVAL_SETTINGS: dict[str, EvalSetting] = {
             "novel-combination",
             "All-Objects (novel combination: red key)",
             0.91,
+            None,
+            0.27,
         ),
     )
 }

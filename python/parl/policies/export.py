@@ -33,6 +33,10 @@ def _inputs(cfg: dict[str, Any], n: int, seed: int) -> tuple[np.ndarray, np.ndar
     rng = np.random.default_rng(seed)
     h, w = cfg["grid"]
     obs = np.stack([rng.integers(0, s, (n, h, w)) for s in cfg["channel_sizes"]], -1)
+    if cfg.get("head") == "agent":  # one agent cell per grid, as every observation has
+        kind = obs[..., 0]
+        kind[kind == cfg["agent_type"]] = 1
+        kind[np.arange(n), rng.integers(0, h, n), rng.integers(0, w, n)] = cfg["agent_type"]
     tokens = rng.integers(0, cfg["vocab_size"], (n, cfg["max_tokens"]))
     return obs.astype(np.float32), tokens.astype(np.int64)
 
