@@ -286,3 +286,18 @@ def test_dagger_rounds_add_oracle_labelled_states_and_resume(tiny_dataset, tmp_p
     assert manifest["supervision"] == ["a", "b"]
     with pytest.raises(InputError, match="low-level"):
         BCConfig.from_dict({"kind": "high-level", "dagger_rounds": 1})
+
+
+def test_the_demo_runs_with_a_learned_policy(tmp_path):
+    from parl.demo import run_demo
+
+    lines: list[str] = []
+    episode, gif = run_demo(
+        "babyai/key-door",
+        tmp_path / "demo.gif",
+        policy=_constant_policy(tmp_path, DONE),
+        echo=lines.append,
+    )
+    assert gif.is_file() and gif.stat().st_size > 0
+    assert any("low level: the learned policy" in line for line in lines)
+    assert not episode.success and episode.failure == "policy failed"

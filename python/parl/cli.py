@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 from typer.core import TyperGroup
 
+from parl.baselines.cli import baselines_app
 from parl.data.cli import app as data_app
 from parl.demo import demo_command
 from parl.errors import InputError, ParlError
@@ -39,6 +40,7 @@ app.command("vocab", help="Discover the action schema of a dataset or formula fi
 app.add_typer(data_app, name="data")
 app.add_typer(eval_app, name="eval")
 app.add_typer(policy_app, name="policy")
+app.add_typer(baselines_app, name="baselines")
 app.command("demo", help="Plan a BabyAI test scene in closed loop and write a GIF.")(demo_command)
 app.command("train", help="Train a model from a config under training/.")(train_command)
 app.command("export", help="Export a training checkpoint to a bundle.")(export_command)

@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
+from parl.baselines.samples import end_to_end_samples, high_level_samples
 from parl.errors import BundleError, InputError
 from parl.policies.film import FiLMConfig, FiLMPolicy
 from parl.policies.samples import Samples, low_level_samples, split_by_trajectory
@@ -37,7 +38,11 @@ SAMPLE_FIELDS = ("grid", "channel_sizes", "vocab_size", "max_tokens", "num_actio
 
 
 def _sample_kinds() -> dict[str, Callable[[str, int], Samples]]:
-    return {"low-level": low_level_samples}
+    return {
+        "low-level": low_level_samples,
+        "end-to-end": end_to_end_samples,
+        "high-level": high_level_samples,
+    }
 
 
 #: Sample builders by the config's ``kind``: ``builder(dataset, limit) -> Samples``.
