@@ -3,7 +3,7 @@
     python benchmarks/table1.py [results/babyai]
 
 Every row reads the ``summary.json`` that ``parl eval run ... --out DIR`` (our rows) or
-``parl baselines evaluate ... --out DIR`` (the baselines) wrote, and the script writes
+``parl baselines eval ... --out DIR`` (the baselines) wrote, and the script writes
 ``table1.md``, ``table1.json`` and ``table1.png`` beside them: success with its 95% Wilson
 interval and the number of test tasks per column, the paper's figure, and each row's supervision.
 Where a row's bundles can be opened, their declared supervision must match the row's (a mismatch

@@ -5,14 +5,17 @@ from __future__ import annotations
 import copy
 import json
 import time
+from collections import Counter
 
 import numpy as np
 import pytest
 import torch
+from minigrid.core.actions import Actions
 
 from parl.data.collect import CollectConfig, collect
 from parl.data.dataset import Dataset
 from parl.envs.babyai import SCHEMA, execute, make, shortest_plan
+from parl.envs.babyai.rules import action_codes, feasibility
 from parl.errors import BundleError, InputError
 from parl.eval.tasks import VALIDATION_SEED, eval_setting
 from parl.planning.closed_loop import run_episode
@@ -73,6 +76,31 @@ def test_samples_label_every_low_step_and_end_each_segment_with_done(tiny_datase
     assert (s.tokens[rows[: hi - lo + 1]] == SCHEMA.tokens(t.actions[0])).all()
     train, val = split_by_trajectory(s, 0.2, 0)
     assert not set(s.trajectory[train]) & set(s.trajectory[val]) and len(val) > 0
+
+
+def test_stop_samples_label_infeasible_actions_on_scene_objects_done(tiny_dataset):
+    plain = low_level_samples(tiny_dataset)
+    s = low_level_samples(tiny_dataset, stop_actions=2, seed=3)
+    extra = len(s) - len(plain)
+    assert extra > 0
+    assert int((s.targets == DONE).sum()) == int((plain.targets == DONE).sum()) + extra
+    codes = action_codes(SCHEMA)
+    index = {tuple(SCHEMA.tokens(a)): i for i, a in enumerate(SCHEMA.actions)}
+
+    def done_rows(x):
+        rows = np.flatnonzero(x.targets == DONE)
+        return Counter((x.observations[r].tobytes(), tuple(x.tokens[r])) for r in rows)
+
+    added = done_rows(s) - done_rows(plain)
+    assert sum(added.values()) == extra
+    for obs, tokens in added:
+        state = np.frombuffer(obs, np.uint8).reshape(s.observations.shape[1:])
+        i = index[tokens]
+        assert not feasibility(state, codes)[i]  # the rules find it infeasible there
+        is_open, colour, kind = codes[i]
+        assert ((state[..., 0] == kind) & (state[..., 1] == colour)).any()  # on a scene object
+    again = low_level_samples(tiny_dataset, stop_actions=2, seed=3)
+    np.testing.assert_array_equal(again.tokens, s.tokens)  # deterministic by seed
 
 
 def test_behaviour_cloning_fits_a_tiny_dataset(tiny_policy):
@@ -199,7 +227,26 @@ def test_a_policy_that_always_fails_ends_the_episode_with_a_clear_outcome(tmp_pa
     failed = [s for s in episode.trace if s.action and not s.feasible]
     assert failed and all(s.executable for s in failed)
     reason = failed[0].reason
-    assert ("stopped" in reason) if action == DONE else ("gave up" in reason or "step" in reason)
+    assert ("gave up" in reason) if action == DONE else ("ran out" in reason or "step" in reason)
+
+
+def test_a_policy_gives_up_at_its_patience_taking_its_best_other_move_until_then(tmp_path):
+    executor = PolicyExecutor(_constant_policy(tmp_path, DONE), max_steps=16, patience=3)
+    env = make("key-door", min_plan_length=3, max_plan_length=3)
+    env.reset(seed=5)
+    result = executor(env, shortest_plan(env.unwrapped)[0])
+    assert not result.success and "gave up" in result.reason
+    assert len(result.actions) == 2 and DONE not in result.actions
+
+
+def test_a_policy_caught_in_a_circle_takes_its_next_best_action(tmp_path):
+    left = int(Actions.left)
+    executor = PolicyExecutor(_constant_policy(tmp_path, left), max_steps=12)
+    env = make("key-door", min_plan_length=3, max_plan_length=3)
+    env.reset(seed=5)
+    actions = executor(env, shortest_plan(env.unwrapped)[0]).actions
+    assert actions[:4] == [left] * 4  # four turns bring the agent back to where it began
+    assert actions[4] != left and len(actions) == 12
 
 
 def test_the_oracle_controller_never_counts_as_a_policy_failure():

@@ -71,6 +71,7 @@ class BCConfig:
     dagger_tasks: int = 300  # training tasks the policy is rolled out on per round
     dagger_lr: float = 3e-4  # learning rate of each round's pass (cosine to 0 within it)
     max_policy_steps: int = 64  # primitive steps per abstract action in a DAgger rollout
+    stop_actions: int = 0  # low-level only: infeasible actions per segment start labelled done (b)
     threads: int = 1  # torch intra-op threads
     progress: bool = True  # show a tqdm progress bar
 
@@ -96,8 +97,9 @@ class BCConfig:
         unknown = sorted(set(data) - {f.name for f in fields(cls)})
         if unknown:
             raise InputError(f"unknown policy config keys: {', '.join(unknown)}")
-        if data.get("dagger_rounds", 0) and data.get("kind", "low-level") != "low-level":
-            raise InputError("dagger_rounds apply to the low-level policy only")
+        for name in ("dagger_rounds", "stop_actions"):
+            if data.get(name, 0) and data.get("kind", "low-level") != "low-level":
+                raise InputError(f"{name} apply to the low-level policy only")
         if data.get("kind", "low-level") not in SAMPLE_KINDS:
             raise InputError(f"kind must be one of {', '.join(SAMPLE_KINDS)}, got {data['kind']!r}")
         try:
@@ -123,6 +125,8 @@ class BCConfig:
 def load_samples(cfg: BCConfig) -> Samples:
     if not cfg.dataset:
         raise InputError("the policy config names no dataset")
+    if cfg.kind == "low-level":
+        return low_level_samples(cfg.dataset, cfg.max_trajectories, cfg.stop_actions, cfg.seed)
     return _sample_kinds()[cfg.kind](cfg.dataset, cfg.max_trajectories)
 
 

@@ -29,6 +29,11 @@ PARITY_TOLERANCE = 1e-4
 SUPERVISION = {"low-level": ["a"], "end-to-end": ["a"], "high-level": ["a"]}
 
 
+def _queries_simulator(config: dict[str, Any]) -> bool:
+    """Whether a policy's training used (b) labels: DAgger rounds or stop samples."""
+    return bool(config.get("dagger_rounds") or config.get("stop_actions"))
+
+
 def _inputs(cfg: dict[str, Any], n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     h, w = cfg["grid"]
@@ -89,7 +94,7 @@ def export_policy(
         "max_tokens": cfg["max_tokens"],
         "actions": list(PRIMITIVE_ACTIONS) if ckpt["kind"] != "high-level" else None,
         "supervision": SUPERVISION[ckpt["kind"]]
-        + (["b"] if ckpt["config"].get("dagger_rounds") else []),
+        + (["b"] if _queries_simulator(ckpt["config"]) else []),
         "training": {
             "config": ckpt["config"],
             "data": ckpt["data"],

@@ -26,6 +26,9 @@ from parl.errors import BundleError, InputError
 #: controller's longest segment in the training data is under 60).
 MAX_POLICY_STEPS = 64
 
+#: How many times a policy may say ``done`` before an action's effect until it gives up.
+STOP_PATIENCE = 3
+
 
 @dataclass(frozen=True)
 class OnnxPolicy:
@@ -118,9 +121,19 @@ class PolicyExecutor:
     """Executes abstract actions in a PARL BabyAI env with a low-level policy bundle.
 
     ``executor(env, action, record=False) -> Execution``, the oracle controller's signature.
+    An execution ends when the environment reports the action's effect (the test that judges
+    the oracle controller too: :func:`parl.envs.babyai.achieved`), when the policy says ``done``
+    for the ``patience``-th time without that effect (it gives up; until then its best other
+    move is taken), or after ``max_steps`` primitive steps. A state seen before within one
+    execution means the greedy choice led in a circle, so its next best action is taken.
     """
 
-    def __init__(self, policy: OnnxPolicy | str | Path, max_steps: int = MAX_POLICY_STEPS) -> None:
+    def __init__(
+        self,
+        policy: OnnxPolicy | str | Path,
+        max_steps: int = MAX_POLICY_STEPS,
+        patience: int = STOP_PATIENCE,
+    ) -> None:
         from parl.envs.babyai import OBS_SHAPE, SCHEMA
 
         self.policy = policy if isinstance(policy, OnnxPolicy) else load_policy(policy)
@@ -133,9 +146,10 @@ class PolicyExecutor:
             )
         if self.policy.vocabulary != list(SCHEMA.vocabulary):
             raise BundleError(f"{self.policy.path} uses another vocabulary than the BabyAI schema")
-        if max_steps < 1:
-            raise InputError(f"max_steps must be at least 1, got {max_steps}")
-        self.max_steps = int(max_steps)
+        for name, value in (("max_steps", max_steps), ("patience", patience)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InputError(f"{name} must be an integer of at least 1, got {value!r}")
+        self.max_steps, self.patience = max_steps, patience
         self.schema = SCHEMA
         self.name = f"policy {self.policy.path}"
         self.calls = 0
@@ -151,16 +165,27 @@ class PolicyExecutor:
         tokens = np.asarray([self.schema.tokens(action)], np.int64)
         before = snapshot(u)
         result = Execution(success=False)
-        said_done = False
+        visits: dict[bytes, int] = {}
+        stops, gave_up = 0, False
         for _ in range(self.max_steps):
+            if achieved(u, action, before):
+                break
             t0 = time.perf_counter()
-            logits = self.policy.logits(u.last_obs[None].astype(np.float32), tokens)
+            logits = self.policy.logits(u.last_obs[None].astype(np.float32), tokens)[0]
             self.seconds += time.perf_counter() - t0
             self.calls += 1
-            a = int(np.argmax(logits[0]))
+            key = u.last_obs.tobytes()
+            seen = visits.get(key, 0)
+            visits[key] = seen + 1
+            ranked = np.argsort(-logits, kind="stable")
+            a = int(ranked[min(seen, len(ranked) - 1)])
             if a == DONE:
-                said_done = True
-                break
+                stops += 1
+                if stops >= self.patience:
+                    gave_up = True
+                    break
+                moves = ranked[ranked != DONE]
+                a = int(moves[min(seen, len(moves) - 1)])
             if record:
                 result.observations.append(u.last_obs.copy())
             _, _, terminated, truncated, _ = env.step(a)
@@ -172,10 +197,10 @@ class PolicyExecutor:
         if not result.success:
             if result.truncated:
                 result.reason = "the step limit ended the episode"
-            elif said_done:
-                result.reason = "the policy stopped before the action was done"
+            elif gave_up:
+                result.reason = "the policy gave up (done before the action was)"
             elif not result.terminated:
-                result.reason = f"the policy gave up after {self.max_steps} steps"
+                result.reason = f"the policy ran out of its {self.max_steps} steps"
             else:
                 result.reason = "the episode ended"
         return result

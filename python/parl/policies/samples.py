@@ -5,7 +5,11 @@ low-level policy: for abstract action ``a`` the condition is ``a``'s tokens, eve
 observation of its segment is labelled with the controller's primitive action, and the state the
 segment ends in is labelled ``done`` (so the policy says itself when an abstract action is over;
 an action the controller could not even start, such as a pick-up of an absent object, is
-``done`` at once). Supervision: (a), segmented demonstrations and failure trajectories only.
+``done`` at once). Supervision: (a), segmented demonstrations and failure trajectories; with
+``stop_actions > 0`` also (b): at each segment's first state that many actions on objects of
+the scene that the environment's rules (:func:`parl.envs.babyai.rules.feasibility`) find
+infeasible there are labelled ``done`` at once, so the policy gives up on an action it cannot
+carry out (a key behind a locked door) instead of wandering.
 
 Samples are split by trajectory (:func:`split_by_trajectory`), so validation states come from
 scenes the policy was not trained on.
@@ -21,6 +25,7 @@ import numpy as np
 from minigrid.core.actions import Actions
 
 from parl.data.dataset import Dataset
+from parl.envs.babyai.rules import DOOR, action_codes, feasibility
 from parl.errors import DatasetError
 
 #: minigrid's primitive actions, in index order.
@@ -73,15 +78,32 @@ def split_by_trajectory(
     return np.flatnonzero(~is_val), np.flatnonzero(is_val)
 
 
-def low_level_samples(path: str | Path, limit: int = 0) -> Samples:
+def _infeasible_in_scene(state: np.ndarray, codes: np.ndarray) -> np.ndarray:
+    """Indices of the actions on an object of ``state``'s scene (a door for ``open``, another
+    object for ``pick-up``) that the rules find infeasible there."""
+    present = {(int(t), int(c)) for t, c in state[..., :2].reshape(-1, 2)}
+    in_scene = np.array(
+        [(int(t), int(c)) in present and bool(o) == (t == DOOR) for o, c, t in codes], bool
+    )
+    return np.flatnonzero(in_scene & ~feasibility(state, codes))
+
+
+def low_level_samples(
+    path: str | Path, limit: int = 0, stop_actions: int = 0, seed: int = 0
+) -> Samples:
     """The low-level policy's samples of a BabyAI dataset (the first ``limit`` trajectories,
-    0 = all); the condition tokens are the dataset's action token ids."""
+    0 = all); the condition tokens are the dataset's action token ids. ``stop_actions``
+    infeasible actions per segment start (drawn with ``seed``) are labelled ``done``."""
     obs, tokens, targets, traj, kind = [], [], [], [], []
+    rng = np.random.default_rng([seed, 11])
     with Dataset(path) as ds:
         if ds.domain != "babyai":
             raise DatasetError(f"{path}: low-level samples need a BabyAI dataset, not {ds.domain}")
         schema = ds.schema
         verbs = sorted({a.verb for a in schema.actions})
+        table = np.asarray(schema.token_table, np.int64)
+        table_verbs = np.array([verbs.index(a.verb) for a in schema.actions], np.int64)
+        codes = action_codes(schema) if stop_actions else None
         base = 0
         for f in ds.shards():
             n = int(f.attrs["count"])
@@ -109,6 +131,15 @@ def low_level_samples(path: str | Path, limit: int = 0) -> Samples:
                     tokens.append(np.repeat(actions[i][None], m + 1, 0))
                     traj.append(np.full(m + 1, base + j, np.int64))
                     kind.append(np.full(m + 1, verb_ids[i], np.int64))
+                    if codes is not None:
+                        infeasible = _infeasible_in_scene(states[row], codes)
+                        if len(infeasible):
+                            pick = rng.choice(infeasible, min(stop_actions, len(infeasible)), False)
+                            obs.append(np.repeat(states[row][None], len(pick), 0))
+                            targets.append(np.full(len(pick), DONE, np.int64))
+                            tokens.append(table[pick])
+                            traj.append(np.full(len(pick), base + j, np.int64))
+                            kind.append(table_verbs[pick])
             base += keep
         info = {"dataset": str(path), "trajectories": base, "collection": ds.config}
         vocabulary = list(schema.vocabulary)
