@@ -101,7 +101,7 @@ def run_demo(
     if policy is not None:
         from parl.policies.runtime import PolicyExecutor, resolve_policy
 
-        executor = PolicyExecutor(resolve_policy(policy))
+        executor = PolicyExecutor(resolve_policy(policy), name=str(policy))
         echo(f"low level: the learned policy {executor.policy.path}")
     episode = run_episode(env, seed, source, on_step=on_step, executor=executor)
     verdict = "success" if episode.success else f"failure ({episode.failure}, {episode.end})"

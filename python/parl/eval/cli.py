@@ -141,7 +141,7 @@ def run_command(
     if policy is not None:
         from parl.policies.runtime import PolicyExecutor, resolve_policy
 
-        executor = PolicyExecutor(resolve_policy(policy))
+        executor = PolicyExecutor(resolve_policy(policy), name=str(policy))
     if oracle:
         results = [
             evaluate_setting(

@@ -133,6 +133,7 @@ class PolicyExecutor:
         policy: OnnxPolicy | str | Path,
         max_steps: int = MAX_POLICY_STEPS,
         patience: int = STOP_PATIENCE,
+        name: str | None = None,
     ) -> None:
         from parl.envs.babyai import OBS_SHAPE, SCHEMA
 
@@ -151,7 +152,7 @@ class PolicyExecutor:
                 raise InputError(f"{name} must be an integer of at least 1, got {value!r}")
         self.max_steps, self.patience = max_steps, patience
         self.schema = SCHEMA
-        self.name = f"policy {self.policy.path}"
+        self.name = f"policy {name or self.policy.path}"  # what results record
         self.calls = 0
         self.seconds = 0.0
 

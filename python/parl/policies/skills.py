@@ -26,9 +26,10 @@ def skill_success(
     from parl.eval.intervals import wilson
     from parl.eval.tasks import VALIDATION_SEED, eval_setting, task_seeds
 
-    executor = (
-        policy if isinstance(policy, PolicyExecutor) else PolicyExecutor(resolve_policy(policy))
-    )
+    if isinstance(policy, PolicyExecutor):
+        executor = policy
+    else:
+        executor = PolicyExecutor(resolve_policy(policy), name=str(policy))
     spec = eval_setting(setting)
     env = spec.make_env()
     trials: dict[str, list[tuple[bool, int, int]]] = {}
@@ -53,7 +54,7 @@ def skill_success(
             "oracle_median_steps": float(np.median([r[2] for r in rows])),
         }
     return {
-        "policy": str(executor.policy.path),
+        "policy": executor.name.removeprefix("policy "),
         "setting": setting,
         "tasks": tasks,
         "seed": VALIDATION_SEED if seed is None else seed,
