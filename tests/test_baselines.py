@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -269,6 +271,12 @@ def test_a2c_trains_reproducibly_and_evaluates(tmp_path, kind):
     summary = (out / "summary.json").read_text()
     assert '"tasks": 2' in summary and (out / "results.md").exists()
     assert f"| {BASELINES[name].title} |" in write_table(out.parent).read_text()
+    assert json.loads(summary)["settings"]["key-door"]["training"] is None
+    shutil.copyfile(path.parent / "train.json", out / "train-key-door.json")
+    write_results(result, out)  # the run's budget is now reported beside its results
+    training = json.loads((out / "summary.json").read_text())["settings"]["key-door"]["training"]
+    assert training["frames"] == 256 and training["seconds"] > 0
+    assert "256 frames" in (out / "results.md").read_text()
 
 
 def test_configs_load_and_bad_input_is_named(tmp_path):

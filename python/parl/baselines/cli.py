@@ -5,6 +5,7 @@ Refusals (:class:`parl.errors.ParlError`) are printed as one line by the ``parl`
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Annotated
 
@@ -101,6 +102,10 @@ def eval_command(
     for s in setting or ["key-door"]:
         result = evaluate(name, model, s, num_tasks=tasks, seed=seed, envs=envs)
         summary = result.summary()
+        trained = (model.parent if model.is_file() else model) / "train.json"
+        if trained.is_file():  # an A2C run's frames and wall time, reported beside its results
+            out_dir.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(trained, out_dir / f"train-{s}.json")
         write_results(result, out_dir)
         kinds = ", ".join(f"{k}: {v}" for k, v in summary["failure_kinds"].items() if v) or "none"
         typer.echo(

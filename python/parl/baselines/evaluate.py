@@ -302,6 +302,16 @@ def write_results(result: SettingResult, out_dir: str | Path) -> dict[str, Path]
     return {"setting": path, **write_summary(out_dir)}
 
 
+def _training(out: Path, setting: str) -> dict[str, Any] | None:
+    """Frames, wall seconds and frames/s of an A2C run, from the ``train-<setting>.json`` its
+    ``train.json`` was copied to beside the results (None where there is none)."""
+    path = out / f"train-{setting}.json"
+    if not path.is_file():
+        return None
+    t = json.loads(path.read_text())
+    return {k: t[k] for k in ("frames", "seconds", "fps", "episodes", "successes")}
+
+
 def write_summary(out_dir: str | Path) -> dict[str, Path]:
     """Rebuild ``summary.json`` and ``results.md`` of the baseline whose directory is
     ``out_dir`` (named after it, e.g. ``results/babyai/baselines/high-level-a2c``)."""
@@ -323,6 +333,7 @@ def write_summary(out_dir: str | Path) -> dict[str, Path]:
                 },
                 "failure_kinds": r["summary"]["failure_kinds"],
                 "mean_steps_success": r["summary"]["mean_steps_success"],
+                "training": _training(out, r["setting"]),
             }
             for r in rows
         },
@@ -334,16 +345,18 @@ def write_summary(out_dir: str | Path) -> dict[str, Path]:
         " low-level steps (and 40 abstract actions for a high-level policy); 95% CI: the Wilson"
         " interval. Paper: its Table 1.",
         "",
-        "| Setting | Tasks | Successes | Success | 95% CI | Paper | Failures | Model |",
-        "|---|---|---|---|---|---|---|---|",
+        "| Setting | Tasks | Successes | Success | 95% CI | Paper | Failures | Training | Model |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         s = r["summary"]
         kinds = ", ".join(f"{k} {v}" for k, v in s["failure_kinds"].items() if v) or "–"
+        t = _training(out, r["setting"])
+        trained = f"{t['frames']:,} frames, {t['seconds']:,.0f} s" if t else "see its config"
         md.append(
             f"| {r['title']} | {s['tasks']} | {s['successes']} | **{rate_text(s['success_rate'])}**"
             f" | {interval_text(s['success_ci'])} | {rate_text(s['paper'])} | {kinds}"
-            f" | {r['source']} |"
+            f" | {trained} | {r['source']} |"
         )
     return {
         "summary": _write(out / "summary.json", json.dumps(summary, indent=1) + "\n"),
