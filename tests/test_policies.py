@@ -239,6 +239,13 @@ def test_a_policy_gives_up_at_its_patience_taking_its_best_other_move_until_then
     assert len(result.actions) == 2 and DONE not in result.actions
 
 
+def test_results_name_a_policy_as_it_was_given(tmp_path):
+    bundle = _constant_policy(tmp_path, DONE)
+    named = PolicyExecutor(bundle, patience=2, name="babyai/key-door")
+    assert named.name == "policy babyai/key-door"
+    assert PolicyExecutor(bundle).name == f"policy {bundle}"
+
+
 def test_a_policy_caught_in_a_circle_takes_its_next_best_action(tmp_path):
     left = int(Actions.left)
     executor = PolicyExecutor(_constant_policy(tmp_path, left), max_steps=12)

@@ -269,10 +269,11 @@ def write_summary(out_dir: str | Path) -> dict[str, Path]:
             else f"abstract actions executed by {', '.join(controllers)}"
         )
         row = "Ours (high only)" if controllers == ["oracle"] else "Ours (high + low)"
+        target = f"; target {TARGET}." if controllers == ["oracle"] else "."
         md += [
             f"Success over test tasks ({executed_by}, replanning after every"
             " abstract action, a failed action masked at the next root, a plan below the accept"
-            f' threshold executed anyway), against the paper\'s Table 1 "{row}"; target {TARGET}.'
+            f' threshold executed anyway), against the paper\'s Table 1 "{row}"{target}'
             " 95% CI: the Wilson interval. Shares:"
             " first plans repeating an abstract action, executed actions the environment could"
             " not execute, plans scoring below the accept threshold. Planning times are per"

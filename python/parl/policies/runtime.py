@@ -147,9 +147,9 @@ class PolicyExecutor:
             )
         if self.policy.vocabulary != list(SCHEMA.vocabulary):
             raise BundleError(f"{self.policy.path} uses another vocabulary than the BabyAI schema")
-        for name, value in (("max_steps", max_steps), ("patience", patience)):
+        for field, value in (("max_steps", max_steps), ("patience", patience)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise InputError(f"{name} must be an integer of at least 1, got {value!r}")
+                raise InputError(f"{field} must be an integer of at least 1, got {value!r}")
         self.max_steps, self.patience = max_steps, patience
         self.schema = SCHEMA
         self.name = f"policy {name or self.policy.path}"  # what results record
