@@ -45,12 +45,23 @@ def tiny_config(dataset: Path, out: Path, model: dict | None = None, **changes) 
 
 
 def test_configs_load():
+    """Every grid-model recipe loads and round-trips; the policy and baseline configs under
+    ``policies/`` and ``baselines/`` load with their own loaders."""
+    from parl.baselines.a2c import A2CConfig
+    from parl.policies.bc import BCConfig
+
     paths = sorted((ROOT / "training").rglob("*.toml"))
-    assert len(paths) >= 5
-    for path in paths:
+    grid = [p for p in paths if p.parent.name not in ("policies", "baselines")]
+    assert len(grid) >= 5
+    for path in grid:
         cfg = TrainConfig.load(path)
         assert cfg.dataset and cfg.name, path
         assert TrainConfig.from_dict(cfg.to_json()) == cfg, path  # what checkpoints record
+    others = [p for p in paths if p not in grid]
+    assert len(others) >= 20
+    for path in others:
+        loader = A2CConfig if path.stem.endswith("-a2c") else BCConfig
+        assert loader.load(path).name == path.stem, path
     recipe = TrainConfig.load(ROOT / "training/babyai/ablations/two-corridors-reach-targets.toml")
     assert recipe.model.content_transition and recipe.model.transition_dilations == (1, 1, 1, 1)
     assert recipe.export.snap_margin == 0.6 and recipe.reach_weight == 1.0
