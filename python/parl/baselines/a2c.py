@@ -21,7 +21,6 @@ import json
 import os
 import sys
 import time
-import tomllib
 from collections import deque
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -33,6 +32,7 @@ from gymnasium import spaces
 
 from parl.errors import InputError
 from parl.policies.film import FiLMConfig, FiLMPolicy
+from parl.tomlconfig import load_toml_config
 
 try:
     from stable_baselines3.common.callbacks import BaseCallback
@@ -114,17 +114,7 @@ class A2CConfig:
 
     @classmethod
     def load(cls, path: str | Path) -> A2CConfig:
-        path = Path(path)
-        try:
-            raw = tomllib.loads(path.read_text())
-        except FileNotFoundError as exc:
-            raise InputError(f"no A2C config at {path}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"{path} is not valid TOML: {exc}") from exc
-        try:
-            return cls.from_dict(raw)
-        except InputError as exc:
-            raise InputError(f"{path}: {exc}") from exc
+        return load_toml_config(path, cls.from_dict, "A2C config")
 
 
 def film_config(observation_space: spaces.Dict, model: dict[str, Any]) -> FiLMConfig:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 import sys
 import time
-import tomllib
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -30,6 +29,7 @@ from parl.baselines.samples import end_to_end_samples, high_level_samples
 from parl.errors import BundleError, InputError
 from parl.policies.film import FiLMConfig, FiLMPolicy
 from parl.policies.samples import Samples, low_level_samples, split_by_trajectory
+from parl.tomlconfig import load_toml_config
 
 CHECKPOINT_FORMAT = "parl-policy-checkpoint/1"
 
@@ -109,17 +109,7 @@ class BCConfig:
 
     @classmethod
     def load(cls, path: str | Path) -> BCConfig:
-        path = Path(path)
-        try:
-            raw = tomllib.loads(path.read_text())
-        except FileNotFoundError as exc:
-            raise InputError(f"no policy config at {path}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"{path} is not valid TOML: {exc}") from exc
-        try:
-            return cls.from_dict(raw)
-        except InputError as exc:
-            raise InputError(f"{path}: {exc}") from exc
+        return load_toml_config(path, cls.from_dict, "policy config")
 
 
 def load_samples(cfg: BCConfig) -> Samples:

@@ -12,13 +12,13 @@ learning rate to go with them (1e-3 instead of 1e-4).
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from parl.errors import InputError
 from parl.models.grid import GridModelConfig
+from parl.tomlconfig import load_toml_config
 
 #: :class:`GridModelConfig` fields set from the dataset's schema at train time, not in ``[model]``.
 SCHEMA_FIELDS = ("vocab_size", "max_tokens")
@@ -99,17 +99,7 @@ class TrainConfig:
     @classmethod
     def load(cls, path: str | Path) -> TrainConfig:
         """Read a TOML recipe into a config."""
-        path = Path(path)
-        try:
-            raw = tomllib.loads(path.read_text())
-        except FileNotFoundError as exc:
-            raise InputError(f"no training config at {path}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"{path} is not valid TOML: {exc}") from exc
-        try:
-            return cls.from_dict(raw)
-        except InputError as exc:
-            raise InputError(f"{path}: {exc}") from exc
+        return load_toml_config(path, cls.from_dict, "training config")
 
 
 def _table(value: Any, where: str, target: type, refused: tuple[str, ...] = ()) -> dict[str, Any]:
