@@ -106,12 +106,7 @@ class Demonstration:
 def demonstrations(ds: Dataset, limit: int = 0) -> Iterator[Demonstration]:
     """The demonstrations among the first ``limit`` trajectories of ``ds`` (0 = all), in order,
     reading each shard's arrays once."""
-    base = 0
-    for f in ds.shards():
-        n = int(f.attrs["count"])
-        keep = n if not limit else max(0, min(n, limit - base))
-        if keep == 0:
-            break
+    for f, keep, base in ds.prefix(limit):
         ao, lo = f["action_offset"][: keep + 1], f["low_offset"][: keep + 1]
         ok = f["success"][:keep].astype(bool) & ~f["failure"][:keep].astype(bool)
         seeds, instructions = f["seed"][:keep], f["instruction"][:keep]
@@ -130,7 +125,6 @@ def demonstrations(ds: Dataset, limit: int = 0) -> Iterator[Demonstration]:
                 low_obs[la:lb],
                 low_act[la:lb],
             )
-        base += keep
 
 
 def replay_env(ds: Dataset) -> Any:

@@ -292,9 +292,18 @@ class Dataset:
         ao, lo = self._offsets[s]
         return self._files[s], i - int(self._starts[s]), ao, lo
 
-    def shards(self) -> list[h5py.File]:
-        """The open shard files in index order (for readers that slice whole arrays)."""
-        return list(self._files)
+    def prefix(self, limit: int = 0) -> Iterator[tuple[h5py.File, int, int]]:
+        """``(shard, n, first)`` over the first ``limit`` trajectories (0 = all), for readers
+        that slice whole arrays: the open shard file, how many of its trajectories to read, and
+        the dataset index of its first."""
+        first = 0
+        for f in self._files:
+            count = int(f.attrs["count"])
+            n = count if not limit else max(0, min(count, limit - first))
+            if n == 0:
+                return
+            yield f, n, first
+            first += n
 
     def column(self, name: str) -> np.ndarray:
         """One per-trajectory or per-action column over all shards (``plan_length``, ...)."""

@@ -134,11 +134,7 @@ class SettingResult:
 
     def summary(self) -> dict[str, Any]:
         """:func:`summarise` of the episodes, against the paper's figure for this mode."""
-        if self.controller != "oracle":
-            paper = self.setting.paper_high_low if self.replan else None
-        else:
-            paper = self.setting.paper if self.replan else self.setting.paper_open_loop
-        return summarise(self.episodes, paper)
+        return summarise(self.episodes, self.setting.paper_for(self.replan, self.controller))
 
     def to_json(self) -> dict[str, Any]:
         s = self.setting

@@ -68,10 +68,8 @@ def load_results(out_dir: str | Path, mode: str = MODES[True]) -> list[dict[str,
         r = read_setting(path)
         spec = EVAL_SETTINGS.get(r["setting"])
         paper = r["summary"].get("paper")
-        if spec is not None and r.get("controller", "oracle") != "oracle":
-            paper = spec.paper_high_low if mode == MODES[True] else None  # a learned policy
-        elif spec is not None:
-            paper = spec.paper if mode == MODES[True] else spec.paper_open_loop
+        if spec is not None:
+            paper = spec.paper_for(mode == MODES[True], r.get("controller", "oracle"))
         episodes = [Episode.from_json(e) for e in r["episodes"]]
         found.append({**r, "mode": mode, "summary": summarise(episodes, paper)})
     return sorted(found, key=lambda r: order.index(r["setting"]) if r["setting"] in order else 99)
@@ -199,7 +197,8 @@ def plot_success(
     x = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(max(5, 2.4 * len(names)), 4))
     high_low = any(r.get("controller", "oracle") != "oracle" for r in results)
-    paper = [EVAL_SETTINGS[n].paper_high_low if high_low else EVAL_SETTINGS[n].paper for n in names]
+    controller = "policy" if high_low else "oracle"
+    paper = [EVAL_SETTINGS[n].paper_for(True, controller) for n in names]
     row = "high + low" if high_low else "high only"
     ax.bar(x - 0.4 + width / 2, paper, width, label=f"PARL paper ({row})", color="#9bb7d4")
     for i, (mode, label, colour) in enumerate(series, 1):

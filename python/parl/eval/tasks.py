@@ -39,6 +39,13 @@ class EvalSetting:
     paper_high_low: float | None = None
     """The paper's "Ours (high + low)": its learned low-level policy in place of the oracle."""
 
+    def paper_for(self, replan: bool, controller: str = "oracle") -> float | None:
+        """The paper's figure a run is compared with: high only (with or without replanning)
+        under the oracle controller, high + low under a learned policy."""
+        if controller != "oracle":
+            return self.paper_high_low if replan else None
+        return self.paper if replan else self.paper_open_loop
+
     def options(self) -> dict[str, Any]:
         from parl.envs.babyai import split_options
 

@@ -104,12 +104,9 @@ def low_level_samples(
         table = np.asarray(schema.token_table, np.int64)
         table_verbs = np.array([verbs.index(a.verb) for a in schema.actions], np.int64)
         codes = action_codes(schema) if stop_actions else None
-        base = 0
-        for f in ds.shards():
-            n = int(f.attrs["count"])
-            keep = n if not limit else max(0, min(n, limit - base))
-            if keep == 0:
-                break
+        read = 0
+        for f, keep, base in ds.prefix(limit):
+            read = base + keep
             ao, lo = f["action_offset"][: keep + 1], f["low_offset"][: keep + 1]
             states = f["state"][: int(ao[keep]) + keep]
             segment = f["segment"][: int(ao[keep]) + keep]
@@ -140,8 +137,7 @@ def low_level_samples(
                             tokens.append(table[pick])
                             traj.append(np.full(len(pick), base + j, np.int64))
                             kind.append(table_verbs[pick])
-            base += keep
-        info = {"dataset": str(path), "trajectories": base, "collection": ds.config}
+        info = {"dataset": str(path), "trajectories": read, "collection": ds.config}
         vocabulary = list(schema.vocabulary)
     if not targets:
         raise DatasetError(f"{path} has no abstract actions to learn from")
