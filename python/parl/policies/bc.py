@@ -37,16 +37,13 @@ CHECKPOINT_FORMAT = "parl-policy-checkpoint/1"
 SAMPLE_FIELDS = ("grid", "channel_sizes", "vocab_size", "max_tokens", "num_actions")
 
 
-def _sample_kinds() -> dict[str, Callable[[str, int], Samples]]:
-    return {
-        "low-level": low_level_samples,
-        "end-to-end": end_to_end_samples,
-        "high-level": high_level_samples,
-    }
-
-
-#: Sample builders by the config's ``kind``: ``builder(dataset, limit) -> Samples``.
-SAMPLE_KINDS = tuple(_sample_kinds())
+#: Sample builders by the config's ``kind``: ``builder(cfg) -> Samples``.
+SAMPLE_BUILDERS: dict[str, Callable[[BCConfig], Samples]] = {
+    "low-level": lambda c: low_level_samples(c.dataset, c.max_trajectories, c.stop_actions, c.seed),
+    "end-to-end": lambda c: end_to_end_samples(c.dataset, c.max_trajectories),
+    "high-level": lambda c: high_level_samples(c.dataset, c.max_trajectories),
+}
+SAMPLE_KINDS = tuple(SAMPLE_BUILDERS)
 
 
 @dataclass(frozen=True)
@@ -115,9 +112,7 @@ class BCConfig:
 def load_samples(cfg: BCConfig) -> Samples:
     if not cfg.dataset:
         raise InputError("the policy config names no dataset")
-    if cfg.kind == "low-level":
-        return low_level_samples(cfg.dataset, cfg.max_trajectories, cfg.stop_actions, cfg.seed)
-    return _sample_kinds()[cfg.kind](cfg.dataset, cfg.max_trajectories)
+    return SAMPLE_BUILDERS[cfg.kind](cfg)
 
 
 def model_config(cfg: BCConfig, samples: Samples) -> FiLMConfig:
