@@ -19,7 +19,8 @@ from parl.training.checkpoint import CheckpointError, load_checkpoint, save_chec
 from parl.training.config import ExportConfig, TrainConfig
 from parl.training.data import load_trajectories, make_batch
 from parl.training.export import export_checkpoint
-from parl.training.train import lr_factor, train
+from parl.training.losses import lr_factor
+from parl.training.train import train
 
 ROOT = Path(__file__).resolve().parents[1]
 

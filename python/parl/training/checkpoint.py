@@ -1,4 +1,5 @@
-"""Checkpoints of the grid model: what they hold, and reading them back with clear errors."""
+"""Checkpoints (the grid model's, and by ``architecture`` the object model's): what they hold,
+and reading them back with clear errors."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from parl.models.grid import GridModel, GridModelConfig
 
 FORMAT = "parl-checkpoint/1"
 ARCHITECTURE = "grid"
+#: What each architecture name means, for error messages.
+ARCHITECTURES = {"grid": "the BabyAI grid model", "objects": "the kitchen object model"}
 
 #: Training options earlier versions had, with the value that switched them off: a run recorded
 #: with one on cannot be resumed identically (its weights still load and export).
@@ -23,15 +26,16 @@ class CheckpointError(BundleError):
     """A training checkpoint that is missing, foreign, or from another architecture."""
 
 
-def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+def save_checkpoint(path: Path, state: dict[str, Any], architecture: str = ARCHITECTURE) -> None:
     """Write ``state`` atomically (temporary file, then rename)."""
     tmp = path.with_name(f".{path.name}.tmp")
-    torch.save({"format": FORMAT, "architecture": ARCHITECTURE, **state}, tmp)
+    torch.save({"format": FORMAT, "architecture": architecture, **state}, tmp)
     tmp.replace(path)
 
 
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read a checkpoint written by ``parl train``; raises :class:`CheckpointError`."""
+def load_checkpoint(path: str | Path, architecture: str | None = ARCHITECTURE) -> dict[str, Any]:
+    """Read a checkpoint of ``architecture`` (``None``: of any known one) written by ``parl
+    train``; raises :class:`CheckpointError`."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
@@ -44,12 +48,20 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise CheckpointError(
             f"{path} is not a parl checkpoint: expected {FORMAT!r}, found {found!r}"
         )
-    if ckpt.get("architecture") != ARCHITECTURE:
+    found = ckpt.get("architecture")
+    if architecture is None and found in ARCHITECTURES:
+        return ckpt
+    if found != architecture:
         raise CheckpointError(
             f"{path} holds a {ckpt.get('architecture')!r} model; expected architecture"
-            f" {ARCHITECTURE!r} (the BabyAI grid model)"
+            f" {architecture!r} ({ARCHITECTURES.get(architecture or '', 'a parl model')})"
         )
     return ckpt
+
+
+def checkpoint_architecture(path: str | Path) -> str:
+    """The architecture a checkpoint holds (``grid`` or ``objects``)."""
+    return str(load_checkpoint(path, None)["architecture"])
 
 
 def model_from_checkpoint(

@@ -29,17 +29,22 @@ def train_command(
         typer.Option(help="end this run after N epochs; the schedule still spans the config's"),
     ] = None,
 ) -> None:
-    """Train the BabyAI grid model; checkpoints every epoch to <run dir>/last.pt (and best.pt).
+    """Train the model a recipe names (BabyAI grid model, or with architecture = "objects" the
+    kitchen object model); checkpoints every epoch to <run dir>/last.pt (and best.pt).
 
-    For several processes: torchrun --nproc_per_node 2 -m parl.training.train CONFIG
+    For several processes: torchrun --nproc_per_node 2 -m parl.training.train CONFIG (grid) or
+    -m parl.training.objects CONFIG (objects).
     """
     from dataclasses import replace
 
-    from parl.training.config import TrainConfig
-    from parl.training.train import train
+    from parl.training.config import ObjectTrainConfig, load_recipe
 
     try:
-        cfg = TrainConfig.load(config)
+        cfg = load_recipe(config)
+        if isinstance(cfg, ObjectTrainConfig):
+            from parl.training.objects import train
+        else:
+            from parl.training.train import train
         if epochs is not None:
             cfg = replace(cfg, epochs=epochs)
         if out_dir is not None:

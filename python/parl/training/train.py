@@ -20,7 +20,6 @@ true reachability maps, privileged information (``reach_weight = 0`` trains with
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 import time
@@ -57,16 +56,7 @@ from parl.training.data import (
     make_batch,
     split,
 )
-
-
-def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float) -> torch.Tensor:
-    """Element-wise focal loss (binary cross-entropy when ``gamma == 0``)."""
-    bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
-    if gamma == 0:
-        return bce
-    p = torch.sigmoid(logits)
-    pt = p * target + (1 - p) * (1 - target)
-    return (1 - pt).pow(gamma) * bce
+from parl.training.losses import f1, focal_loss, lr_factor
 
 
 class Rollout(nn.Module):
@@ -137,18 +127,6 @@ def combine(out: dict[str, torch.Tensor], cfg: TrainConfig) -> torch.Tensor:
     if "reach_sum" in out:
         loss = loss + cfg.reach_weight * out["reach_sum"] / out["reach_count"].clamp(min=1)
     return loss
-
-
-def lr_factor(step: int, warmup: int, total: int, min_ratio: float) -> float:
-    """Linear warm-up over ``warmup`` steps, then cosine decay to ``min_ratio`` at ``total``."""
-    if step < warmup:
-        return (step + 1) / warmup
-    progress = min(1.0, (step - warmup) / max(1, total - warmup))
-    return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
-
-
-def f1(tp: float, fp: float, fn: float) -> float:
-    return 2 * tp / max(1.0, 2 * tp + fp + fn)
 
 
 @torch.no_grad()
