@@ -1,7 +1,8 @@
 """Export torch encoder / feasibility / transition modules to a parl bundle, checking parity.
 
 The all-actions feasibility graph (format 2) is built from the feasibility module: its own
-``all_actions(latent, table)`` where it has one (the grid model computes the action side once),
+``all_actions(latent, [object_mask,] table)`` where it has one (the grid and object models compute
+the action side once),
 else the per-pair module applied to every (latent, action) pair inside the graph. Each graph gets
 the contract's input and output names and a dynamic batch axis. After export the ONNX graphs are
 run on held-out inputs and compared with torch; the largest absolute difference of each graph
@@ -36,8 +37,8 @@ class AllActions(torch.nn.Module):
 
     def forward(self, latent: torch.Tensor, *mask: torch.Tensor) -> torch.Tensor:
         every = getattr(self.feasibility, "all_actions", None)
-        if every is not None and not mask:
-            return every(latent, self.table)
+        if every is not None:
+            return every(latent, *mask, self.table)
         n, a = latent.shape[0], self.table.shape[0]
         pairs = latent.repeat_interleave(a, dim=0)
         masks = [m.repeat_interleave(a, dim=0) for m in mask]

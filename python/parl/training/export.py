@@ -1,7 +1,7 @@
-"""``parl export CHECKPOINT DIR``: a trained grid-model checkpoint -> a parl bundle.
+"""``parl export CHECKPOINT DIR``: a trained checkpoint -> a parl bundle.
 
-Export settings come from the recipe's ``[export]`` table (recorded in the checkpoint), unless
-the call overrides them.
+A grid-model checkpoint takes its export settings from the recipe's ``[export]`` table (recorded in
+the checkpoint) unless the call overrides them; an object-model checkpoint (the kitchen) has none.
 """
 
 from __future__ import annotations
@@ -13,7 +13,11 @@ import numpy as np
 import torch
 
 from parl.errors import InputError
-from parl.training.checkpoint import load_checkpoint, model_from_checkpoint
+from parl.training.checkpoint import (
+    checkpoint_architecture,
+    load_checkpoint,
+    model_from_checkpoint,
+)
 
 #: Seeds of the held-out scenes the ONNX-vs-torch parity check runs on (collection uses 0..N).
 PARITY_SEEDS = range(10**6, 10**6 + 8)
@@ -68,6 +72,12 @@ def export_checkpoint(
     from parl.models.export import export_bundle
     from parl.models.grid import CHANNEL_SIZES
 
+    if checkpoint_architecture(checkpoint) == "objects":
+        if snap or snap_margin is not None:
+            raise InputError(f"{checkpoint}: snapping is for grid models, not the object model")
+        from parl.training.objects_export import export_object_checkpoint
+
+        return export_object_checkpoint(checkpoint, directory)
     ckpt = load_checkpoint(checkpoint)
     model, schema = model_from_checkpoint(ckpt, str(checkpoint))
     model.eval()
