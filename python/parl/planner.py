@@ -295,6 +295,12 @@ class Planner:
                 raise InputError(
                     f"object mask has {masks.shape[1]} entries, expected {self.bundle.num_objects}"
                 )
+            empty = np.flatnonzero(~masks.any(axis=1))
+            if len(empty):
+                raise InputError(
+                    f"the object mask of {what} {int(empty[0])} hides every object: at least one"
+                    " slot must be present"
+                )
         elif masks is not None:
             raise InputError("this bundle takes no object mask")
         return np.ascontiguousarray(obs.reshape(len(obs), -1)), masks

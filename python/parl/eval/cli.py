@@ -345,3 +345,49 @@ def diagnose_command(
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=1))
         typer.echo(f"wrote {out}")
+
+
+@eval_app.command("kitchen")
+def kitchen_command(
+    bundle: Annotated[str, typer.Argument(help="kitchen bundle directory or shipped name")],
+    column: Annotated[
+        list[str],
+        typer.Option("--column", "-c", help="Table 2 column(s), e.g. sink-new-environment"),
+    ],
+    tasks: Annotated[int, typer.Option(help="tasks per column")] = 200,
+    seed: Annotated[int | None, typer.Option(help="first seed [default: the test seeds]")] = None,
+    validation: Annotated[
+        bool, typer.Option(help="run on the validation seeds instead of the test seeds")
+    ] = False,
+    beam: BeamOption = None,
+    horizon: HorizonOption = None,
+    threshold: ThresholdOption = None,
+    oracle: Annotated[
+        bool, typer.Option(help="plan with the symbolic oracle instead (validates the harness)")
+    ] = False,
+    out: Annotated[Path, typer.Option(help="results directory")] = Path("runs/eval/kitchen"),
+    gifs: Annotated[int, typer.Option(help="write the first N episodes as GIFs")] = 0,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """Closed-loop success on the kitchens' Table 2 columns (replanning after every action)."""
+    from parl.bundle import write_json
+    from parl.eval.intervals import interval_text, rate_text
+    from parl.eval.kitchen import TEST_SEED as KITCHEN_TEST
+    from parl.eval.kitchen import VALIDATION_SEED, evaluate_column
+
+    first = seed if seed is not None else (VALIDATION_SEED if validation else KITCHEN_TEST)
+    given = {"beam_width": beam, "horizon": horizon, "accept_threshold": threshold}
+    settings = {k: v for k, v in given.items() if v is not None}
+    out.mkdir(parents=True, exist_ok=True)
+    for name in column:
+        record = evaluate_column(
+            bundle, name, tasks, first, oracle, progress, gifs=gifs, gif_dir=out, **settings
+        )
+        s = record["summary"]
+        typer.echo(
+            f"{name}: success {rate_text(s['success_rate'])} [{interval_text(s['interval'])}]"
+            f" ({s['successes']}/{s['tasks']}; paper {s['paper']}), outcomes {s['outcomes']},"
+            f" plan median {s['plan_ms_median']:.0f} ms"
+        )
+        write_json(out / f"{name}.json", record)
+        typer.echo(f"wrote {out / f'{name}.json'}")

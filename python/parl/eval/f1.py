@@ -21,13 +21,14 @@ from tqdm import tqdm
 class LatentModel(Protocol):
     """What the F1 needs of a model (:class:`parl.planning.onnx_model.OnnxModel` has it)."""
 
-    def encode(self, observations: np.ndarray) -> np.ndarray: ...
-    def feasibility(self, latents: np.ndarray, actions: np.ndarray) -> np.ndarray: ...
-    def transition(self, latents: np.ndarray, actions: np.ndarray) -> np.ndarray: ...
+    def encode(self, observations: np.ndarray, *mask: np.ndarray) -> np.ndarray: ...
+    def feasibility(self, latents: np.ndarray, actions: np.ndarray, *mask: np.ndarray) -> Any: ...
+    def transition(self, latents: np.ndarray, actions: np.ndarray, *mask: np.ndarray) -> Any: ...
 
 
 class Labelled(Protocol):
-    """A trajectory: ``states`` [n + 1, ...], ``actions`` [n, K] token ids, ``feasible`` [n]."""
+    """A trajectory: ``states`` [n + 1, ...], ``actions`` [n, K] token ids, ``feasible`` [n]
+    (and in object domains ``object_mask`` [n + 1, N])."""
 
     states: np.ndarray
     actions: np.ndarray
@@ -86,7 +87,12 @@ def _chunk_counts(
     starts = [(t, k) for t, traj in enumerate(chunk) for k in range(len(traj.actions))]
     if not starts:
         return
-    latents = model.encode(np.stack([chunk[t].states[k] for t, k in starts]).astype(np.float32))
+    obs = np.stack([chunk[t].states[k] for t, k in starts]).astype(np.float32)
+    masks = None
+    if getattr(chunk[0], "object_mask", None) is not None:  # object domains (the kitchen)
+        masks = np.stack([chunk[t].object_mask[k] for t, k in starts]).astype(bool)
+    extra = () if masks is None else (masks,)
+    latents = model.encode(obs, *extra)
     alive = np.arange(len(starts))
     for i in range(max_offset + 1):
         alive = np.array([j for j in alive if starts[j][1] + i < len(chunk[starts[j][0]].actions)])
@@ -95,10 +101,11 @@ def _chunk_counts(
         actions = np.stack([chunk[starts[j][0]].actions[starts[j][1] + i] for j in alive])
         labels = np.array([chunk[starts[j][0]].feasible[starts[j][1] + i] for j in alive], bool)
         actions = actions.astype(np.int64)
-        probs = model.feasibility(latents[alive], actions)
+        m = () if masks is None else (masks[alive],)
+        probs = model.feasibility(latents[alive], actions, *m)
         counts[i].add(np.asarray(probs) >= threshold, labels)
         if i < max_offset:
-            latents[alive] = model.transition(latents[alive], actions)
+            latents[alive] = model.transition(latents[alive], actions, *m)
 
 
 def feasibility_f1(
@@ -148,6 +155,7 @@ class _Retokenised:
 
     def __init__(self, traj: Labelled, encode: Any) -> None:
         self.states, self.feasible = traj.states, traj.feasible
+        self.object_mask = getattr(traj, "object_mask", None)
         rows = [encode(tuple(int(t) for t in row)) for row in traj.actions]
         # a trajectory without actions (an exploration prefix of length 0) scores nothing
         self.actions = np.stack(rows) if rows else np.zeros((0, traj.actions.shape[1]), np.int64)
@@ -180,7 +188,7 @@ def bundle_f1(
     threads: int = 1,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """:func:`feasibility_f1` of a BabyAI bundle on a dataset directory (the dataset's action
+    """:func:`feasibility_f1` of a bundle on a dataset directory of its domain (the dataset's action
     tokens are re-encoded with the bundle's schema, whose vocabulary may be ordered otherwise)."""
     from parl.bundle import load_bundle
     from parl.data import Dataset

@@ -527,6 +527,11 @@ fn check_query(
             q.mask.len()
         )));
     }
+    if mask_len > 0 && !q.mask.iter().any(|&m| m) {
+        return Err(Error::Input(format!(
+            "root {i}: the object mask hides every object (at least one slot must be present)"
+        )));
+    }
     if q.goal.len() != num_actions {
         return Err(Error::Input(format!(
             "root {i}: goal mask has {} entries, the action space has {num_actions}",
