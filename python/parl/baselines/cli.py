@@ -118,3 +118,53 @@ def eval_command(
         typer.echo(f"wrote {out_dir} and {table}")
     else:
         typer.echo(f"wrote {out_dir}")
+
+
+@baselines_app.command("train-gcbc")
+def train_gcbc_command(
+    config: Annotated[Path, typer.Argument(help="GC-BC recipe (training/kitchen/)")],
+    resume: Annotated[bool, typer.Option(help="continue from <run dir>/last.pt")] = False,
+) -> None:
+    """Train the kitchens' Goal-Conditioned BC baseline (Table 2) on a kitchen dataset."""
+    from parl.baselines.gcbc import GCBCConfig, train_gcbc
+
+    last = train_gcbc(GCBCConfig.load(config), resume=resume)
+    typer.echo(f"trained {last}")
+
+
+@baselines_app.command("eval-gcbc")
+def eval_gcbc_command(
+    checkpoint: Annotated[Path, typer.Argument(help="GC-BC checkpoint (train-gcbc)")],
+    column: Annotated[
+        list[str],
+        typer.Option("--column", "-c", help="Table 2 column(s)"),
+    ],
+    tasks: Annotated[int, typer.Option(help="tasks per column")] = 200,
+    seed: Annotated[int | None, typer.Option(help="first seed [default: the test seeds]")] = None,
+    out: Annotated[Path, typer.Option(help="results directory")] = Path("runs/eval/kitchen-gcbc"),
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """GC-BC in the kitchens' closed loop (replanning after every action), on the test seeds."""
+    from parl.baselines.gcbc import GCBCPolicy
+    from parl.bundle import write_json
+    from parl.eval.intervals import interval_text, rate_text
+    from parl.eval.kitchen import TEST_SEED as KITCHEN_TEST
+    from parl.eval.kitchen import column as column_by_name
+    from parl.eval.kitchen import column_record, run_column
+
+    policy = GCBCPolicy(checkpoint)
+    first = KITCHEN_TEST if seed is None else seed
+    out.mkdir(parents=True, exist_ok=True)
+    for name in column:
+        episodes = run_column(name, lambda env: policy, tasks, first, progress)
+        paper = column_by_name(name).paper_gcbc
+        record = column_record(name, f"gcbc:{checkpoint}", first, episodes, paper)
+        record["supervision"] = {"levels": ["a"], "label": "(a)"}
+        record["train_steps"] = policy.steps
+        s = record["summary"]
+        typer.echo(
+            f"{name}: GC-BC success {rate_text(s['success_rate'])}"
+            f" [{interval_text(s['interval'])}] ({s['successes']}/{s['tasks']}; paper"
+            f" {s['paper']}), outcomes {s['outcomes']}"
+        )
+        write_json(out / f"{name}.json", record)
