@@ -19,11 +19,14 @@ from typing import Any
 from parl.eval.kitchen import COLUMNS
 
 ROWS = (("Goal-Conditioned BC", "gcbc", "paper_gcbc"), ("Ours", "ours", "paper"))
+#: (setting, generalisation, test file, train file): one training set serves both All-Objects
+#: splits (the paper's training side of both), so the two rows share their train F1.
 F1_ROWS = (
-    ("All-Objects", "New Env.", "all-objects-new-environment"),
-    ("Sink", "New Env.", "sink-new-environment"),
-    ("All-Objects", "New Concept Comb.", "all-objects-novel-combination"),
-)
+    ("All-Objects", "New Env.", "all-objects-new-environment", "all-objects-new-environment"),
+    ("Sink", "New Env.", "sink-new-environment", "sink-new-environment"),
+    ("All-Objects", "New Concept Comb.", "all-objects-novel-combination",
+     "all-objects-new-environment"),
+)  # fmt: skip
 SUPERVISION = (
     "Supervision: (a) demonstrations and failure trajectories; (b) the simulator's outcome of"
     " every action in each visited state. No colour, category or location labels."
@@ -56,8 +59,8 @@ def build(root: Path) -> dict[str, Any]:
             )
         rows.append({"label": label, "cells": cells})
     f1 = []
-    for setting, generalisation, name in F1_ROWS:
-        train = _read(root / "f1" / f"f1-{name}-train.json")
+    for setting, generalisation, name, train_name in F1_ROWS:
+        train = _read(root / "f1" / f"f1-{train_name}-train.json")
         test = _read(root / "f1" / f"f1-{name}-test.json")
         f1.append(
             {

@@ -23,13 +23,28 @@ def task_states(setting: str, n: int) -> list[tuple[np.ndarray, str]]:
     return out
 
 
-def compare(planner: parl.Planner, roots: list[tuple[np.ndarray, object]]) -> tuple[int, int, int]:
+def kitchen_states(name: str, n: int) -> list[tuple[np.ndarray, str, np.ndarray]]:
+    """The first point clouds, missions and object masks of ``n`` kitchen validation tasks."""
+    from parl.eval.kitchen import VALIDATION_SEED as KITCHEN_VALIDATION
+    from parl.eval.kitchen import column
+
+    env = column(f"{name.split('/', 1)[1]}-new-environment").make_env()
+    out = []
+    for i in range(n):
+        obs, info = env.reset(seed=KITCHEN_VALIDATION + i)
+        out.append((obs["points"], info["mission"], obs["object_mask"].astype(bool)))
+    env.close()
+    return out
+
+
+def compare(planner: parl.Planner, roots: list[tuple]) -> tuple[int, int, int]:
     """Assert equal plans with and without pruning; returns (pruned, transitions with pruning,
-    transitions without)."""
+    transitions without). A root is (observation, goal) or (observation, goal, object mask)."""
     pruned = fewer = more = 0
-    for obs, goal in roots:
-        a = planner.plan(obs, goal)
-        b = planner.plan(obs, goal, prune=False)
+    for obs, goal, *mask in roots:
+        m = mask[0] if mask else None
+        a = planner.plan(obs, goal, mask=m)
+        b = planner.plan(obs, goal, mask=m, prune=False)
         assert (a.indices, a.scores, a.score) == (b.indices, b.scores, b.score)
         assert b.stats["pruned"] == 0
         pruned += a.stats["pruned"]
@@ -42,7 +57,10 @@ def compare(planner: parl.Planner, roots: list[tuple[np.ndarray, object]]) -> tu
 def test_pruning_leaves_every_shipped_models_plans_unchanged(name) -> None:
     planner = parl.load(name)
     setting = name.split("/", 1)[1]
-    roots = [(obs, goal_from_sentence(m, planner.schema)) for obs, m in task_states(setting, 6)]
+    if planner.bundle.domain == "kitchen":
+        roots = kitchen_states(name, 3)
+    else:
+        roots = [(o, goal_from_sentence(m, planner.schema)) for o, m in task_states(setting, 6)]
     pruned, fewer, more = compare(planner, roots)
     assert fewer <= more
 

@@ -138,11 +138,12 @@ def update_manifest(directory: str | Path, **entries: Any) -> Path:
     return write_json(bundle.path / "manifest.json", {**bundle.manifest, **entries})
 
 
-def write_json(path: Path, data: dict[str, Any]) -> Path:
-    """Write ``data`` to ``path`` as indented JSON atomically (a temporary file, then a rename)."""
+def write_json(path: Path, data: dict[str, Any], indent: int | None = 2) -> Path:
+    """Write ``data`` to ``path`` as JSON atomically (a temporary file, then a rename); indented
+    unless ``indent`` is None (compact, for files of many records)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".json")
     with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=2)
+        json.dump(data, f, indent=indent, separators=None if indent else (",", ":"))
         f.write("\n")
     os.replace(tmp, path)
     return path

@@ -167,4 +167,4 @@ def eval_gcbc_command(
             f" [{interval_text(s['interval'])}] ({s['successes']}/{s['tasks']}; paper"
             f" {s['paper']}), outcomes {s['outcomes']}"
         )
-        write_json(out / f"{name}.json", record)
+        write_json(out / f"{name}.json", record, indent=None)

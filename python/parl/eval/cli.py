@@ -191,8 +191,10 @@ def run_command(
 
 @eval_app.command("f1")
 def f1_command(
-    bundle: Annotated[Path, typer.Argument(help="a BabyAI bundle directory")],
-    dataset: Annotated[Path, typer.Argument(help="a dataset of held-out trajectories")],
+    bundle: Annotated[Path, typer.Argument(help="a bundle directory or a shipped model's name")],
+    dataset: Annotated[
+        Path, typer.Argument(help="a dataset (or one shard file) of held-out trajectories")
+    ],
     name: Annotated[str, typer.Option(help="the row's name (and file f1-NAME.json)")] = "",
     setting: Annotated[
         str | None, typer.Option(help="the evaluated setting the data belongs to (for the table)")
@@ -389,5 +391,5 @@ def kitchen_command(
             f" ({s['successes']}/{s['tasks']}; paper {s['paper']}), outcomes {s['outcomes']},"
             f" plan median {s['plan_ms_median']:.0f} ms"
         )
-        write_json(out / f"{name}.json", record)
+        write_json(out / f"{name}.json", record, indent=None)
         typer.echo(f"wrote {out / f'{name}.json'}")

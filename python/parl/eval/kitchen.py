@@ -123,7 +123,7 @@ def run_episode(
         obs, reward, done, truncated, info = env.step(SCHEMA.action_index[first])
         ep.steps.append(
             KitchenStep(str(first), bool(info["feasible"]), [str(a) for a in actions],
-                        float(score), ms, str(info.get("reason") or ""))
+                        round(float(score), 4), round(ms, 1), str(info.get("reason") or ""))
         )  # fmt: skip
         # a failed action leaves the scene as it was: every action that failed since the last
         # success would fail again, so all of them are excluded from the next first step

@@ -393,6 +393,7 @@ def train(cfg: ObjectTrainConfig, resume: bool = False, stop_after: int | None =
         dist.init_process_group("gloo")
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
+    torch.use_deterministic_algorithms(True)
     if not cfg.dataset:
         raise InputError("the training config names no dataset")
     run_dir = cfg.run_dir
