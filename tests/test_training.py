@@ -46,19 +46,24 @@ def tiny_config(dataset: Path, out: Path, model: dict | None = None, **changes) 
 
 
 def test_configs_load():
-    """Every grid-model recipe loads and round-trips; the policy and baseline configs under
-    ``policies/`` and ``baselines/`` load with their own loaders."""
+    """Every model recipe loads (as its architecture's config) and round-trips; the policy and
+    baseline configs under ``policies/`` and ``baselines/`` and the kitchen's GC-BC load with
+    their own loaders."""
     from parl.baselines.a2c import A2CConfig
+    from parl.baselines.gcbc import GCBCConfig
     from parl.policies.bc import BCConfig
+    from parl.training.config import load_recipe
 
     paths = sorted((ROOT / "training").rglob("*.toml"))
-    grid = [p for p in paths if p.parent.name not in ("policies", "baselines")]
-    assert len(grid) >= 5
-    for path in grid:
-        cfg = TrainConfig.load(path)
+    special = ("policies", "baselines")
+    models = [p for p in paths if p.parent.name not in special and p.stem != "gcbc"]
+    assert len(models) >= 6
+    for path in models:
+        cfg = load_recipe(path)
         assert cfg.dataset and cfg.name, path
-        assert TrainConfig.from_dict(cfg.to_json()) == cfg, path  # what checkpoints record
-    others = [p for p in paths if p not in grid]
+        assert type(cfg).from_dict(cfg.to_json()) == cfg, path  # what checkpoints record
+    assert GCBCConfig.load(ROOT / "training/kitchen/gcbc.toml").max_scenes == 280
+    others = [p for p in paths if p.parent.name in special]
     assert len(others) >= 20
     for path in others:
         loader = A2CConfig if path.stem.endswith("-a2c") else BCConfig

@@ -52,10 +52,12 @@ def load_checkpoint(path: str | Path, architecture: str | None = ARCHITECTURE) -
     if architecture is None and found in ARCHITECTURES:
         return ckpt
     if found != architecture:
-        raise CheckpointError(
-            f"{path} holds a {ckpt.get('architecture')!r} model; expected architecture"
-            f" {architecture!r} ({ARCHITECTURES.get(architecture or '', 'a parl model')})"
+        expected = (
+            " or ".join(f"{a!r} ({what})" for a, what in ARCHITECTURES.items())
+            if architecture is None
+            else f"{architecture!r} ({ARCHITECTURES.get(architecture, 'a parl model')})"
         )
+        raise CheckpointError(f"{path} holds a {found!r} model; expected architecture {expected}")
     return ckpt
 
 

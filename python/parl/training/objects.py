@@ -31,7 +31,6 @@ import numpy as np
 import torch
 import torch.distributed as dist
 from torch import nn
-from tqdm import tqdm
 
 from parl.actions import ActionSchema
 from parl.errors import DatasetError, InputError
@@ -39,6 +38,7 @@ from parl.models.objects import ObjectModel, ObjectModelConfig
 from parl.training.checkpoint import check_state_dict, load_checkpoint, save_checkpoint
 from parl.training.config import ObjectTrainConfig
 from parl.training.data import allowed_actions, check_vocabulary, dataset_hash, discover, split
+from parl.training.loop import restore_run, train_epoch
 from parl.training.losses import f1, focal_loss, lr_factor
 
 ARCHITECTURE = "objects"
@@ -444,11 +444,7 @@ def train(cfg: ObjectTrainConfig, resume: bool = False, stop_after: int | None =
         check_vocabulary(data.schema, ckpt["schema"]["vocabulary"], cfg.dataset)
         check_state_dict(model, ckpt["model"], str(last))
         model.load_state_dict(ckpt["model"])
-        opt.load_state_dict(ckpt["optimizer"])
-        sched.load_state_dict(ckpt["scheduler"])
-        start_epoch, history = int(ckpt["epoch"]), list(ckpt["history"])
-        best = max([h["f1_dense"] for h in history], default=-1.0)
-        elapsed = float(ckpt.get("train_seconds", 0.0))
+        start_epoch, history, best, elapsed = restore_run(ckpt, opt, sched)
     if rank == 0:
         print(
             f"{cfg.name}: {len(train_rows)} train / {len(val_rows)} val trajectories,"
@@ -460,39 +456,26 @@ def train(cfg: ObjectTrainConfig, resume: bool = False, stop_after: int | None =
 
     # --- epochs
     end = cfg.epochs if stop_after is None else min(cfg.epochs, start_epoch + stop_after)
+
+    def batch(rows: np.ndarray, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+        b = make_batch(
+            data, rows, rng, cfg.max_suffix, cfg.dense_actions, choices,
+            cfg.dense_positives, mcfg.encoder_points, cfg.points_jitter,
+        )  # fmt: skip
+        return to_tensors(b)
+
     for epoch in range(start_epoch, end):
-        t_epoch = time.perf_counter()
-        order = np.random.default_rng([cfg.seed, epoch]).permutation(train_rows)
-        mine = order[rank::world][: steps_per_epoch * B]
-        rng = np.random.default_rng([cfg.seed, epoch, rank, 1])
-        bar = tqdm(
-            range(steps_per_epoch),
-            desc=f"epoch {epoch + 1}/{cfg.epochs}",
-            disable=not cfg.progress or rank != 0,
-            leave=False,
-        )
-        for step in bar:
-            rows = mine[step * B : (step + 1) * B]
-            batch = make_batch(
-                data, rows, rng, cfg.max_suffix, cfg.dense_actions, choices,
-                cfg.dense_positives, mcfg.encoder_points, cfg.points_jitter,
-            )  # fmt: skip
-            out = net(to_tensors(batch))
-            loss = combine(out, cfg)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-            opt.step()
-            sched.step()
-            if step % 10 == 0:
-                bar.set_postfix(loss=f"{loss.item():.4f}", lr=f"{sched.get_last_lr()[0]:.2e}")
-        elapsed += time.perf_counter() - t_epoch
+        loss, seconds = train_epoch(
+            net, list(model.parameters()), opt, sched, cfg, train_rows, epoch, steps_per_epoch,
+            batch, lambda out: combine(out, cfg), rank, world,
+        )  # fmt: skip
+        elapsed += seconds
         model.eval()
         val = feasibility_f1(model, data, val_rows, choices, mcfg.encoder_points)
         model.train()
         record = {
             "epoch": epoch + 1,
-            "train_loss": float(loss.item()),
+            "train_loss": loss,
             "seconds": elapsed,
             "f1_dense": val["f1"],
             "f1_by_depth": val["f1_by_depth"],

@@ -1,0 +1,64 @@
+"""The pieces of the epoch loop both trainers share (grid and object model): one epoch of clipped
+Adam steps over this process's share of the shuffled trajectories, and restoring a run."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+
+def train_epoch(
+    net: nn.Module,
+    params: list[torch.nn.Parameter],
+    opt: torch.optim.Optimizer,
+    sched: torch.optim.lr_scheduler.LRScheduler,
+    cfg: Any,
+    train_rows: np.ndarray,
+    epoch: int,
+    steps: int,
+    batch: Callable[[np.ndarray, np.random.Generator], dict[str, torch.Tensor]],
+    loss_of: Callable[[dict[str, torch.Tensor]], torch.Tensor],
+    rank: int = 0,
+    world: int = 1,
+) -> tuple[float, float]:
+    """``steps`` steps over this rank's share of ``train_rows`` shuffled by ``(seed, epoch)``;
+    ``batch(rows, rng)`` builds a step's inputs with the epoch's rank generator. Returns the last
+    loss and the epoch's seconds."""
+    t0 = time.perf_counter()
+    B = cfg.batch_size
+    order = np.random.default_rng([cfg.seed, epoch]).permutation(train_rows)
+    mine = order[rank::world][: steps * B]
+    rng = np.random.default_rng([cfg.seed, epoch, rank, 1])
+    bar = tqdm(
+        range(steps),
+        desc=f"epoch {epoch + 1}/{cfg.epochs}",
+        disable=not cfg.progress or rank != 0,
+        leave=False,
+    )
+    loss = torch.zeros(())
+    for step in bar:
+        loss = loss_of(net(batch(mine[step * B : (step + 1) * B], rng)))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+        opt.step()
+        sched.step()
+        if step % 10 == 0:
+            bar.set_postfix(loss=f"{loss.item():.4f}", lr=f"{sched.get_last_lr()[0]:.2e}")
+    return float(loss.item()), time.perf_counter() - t0
+
+
+def restore_run(ckpt: dict[str, Any], opt: torch.optim.Optimizer, sched: Any):
+    """A checkpoint's optimiser and schedule restored; returns ``(start epoch, history, best
+    dense F1, training seconds)``."""
+    opt.load_state_dict(ckpt["optimizer"])
+    sched.load_state_dict(ckpt["scheduler"])
+    history = list(ckpt["history"])
+    best = max([h["f1_dense"] for h in history], default=-1.0)
+    return int(ckpt["epoch"]), history, best, float(ckpt.get("train_seconds", 0.0))
