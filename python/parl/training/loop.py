@@ -62,3 +62,34 @@ def restore_run(ckpt: dict[str, Any], opt: torch.optim.Optimizer, sched: Any):
     history = list(ckpt["history"])
     best = max([h["f1_dense"] for h in history], default=-1.0)
     return int(ckpt["epoch"]), history, best, float(ckpt.get("train_seconds", 0.0))
+
+
+def save_run(
+    run_dir: Any,
+    architecture: str,
+    score: float,
+    best: float,
+    *,
+    model: nn.Module,
+    opt: torch.optim.Optimizer,
+    sched: Any,
+    epoch: int,
+    **record: Any,
+) -> float:
+    """Write ``<run_dir>/last.pt`` with the weights, optimiser and schedule after ``epoch`` and
+    ``record`` (model config, schema, config, data, history, ...), and ``best.pt`` too when
+    ``score`` beats ``best``; returns the best score."""
+    from parl.training.checkpoint import save_checkpoint
+
+    state = {
+        **record,
+        "epoch": epoch,
+        "model": model.state_dict(),
+        "optimizer": opt.state_dict(),
+        "scheduler": sched.state_dict(),
+    }
+    save_checkpoint(run_dir / "last.pt", state, architecture)
+    if score > best:
+        save_checkpoint(run_dir / "best.pt", state, architecture)
+        return score
+    return best

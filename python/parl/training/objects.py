@@ -35,10 +35,10 @@ from torch import nn
 from parl.actions import ActionSchema
 from parl.errors import DatasetError, InputError
 from parl.models.objects import ObjectModel, ObjectModelConfig
-from parl.training.checkpoint import check_state_dict, load_checkpoint, save_checkpoint
+from parl.training.checkpoint import check_state_dict, load_checkpoint
 from parl.training.config import ObjectTrainConfig
 from parl.training.data import allowed_actions, check_vocabulary, dataset_hash, discover, split
-from parl.training.loop import restore_run, train_epoch
+from parl.training.loop import restore_run, save_run, train_epoch
 from parl.training.losses import f1, focal_loss, lr_factor
 
 ARCHITECTURE = "objects"
@@ -489,23 +489,12 @@ def train(cfg: ObjectTrainConfig, resume: bool = False, stop_after: int | None =
                 f" f1_dense {val['f1']:.4f} by depth {depth} ({elapsed:.0f} s)",
                 file=sys.stderr,
             )
-            state = {
-                "model_config": mcfg.to_json(),
-                "schema": data.schema.to_json(),
-                "config": cfg.to_json(),
-                "data": data_info,
-                "epoch": epoch + 1,
-                "model": model.state_dict(),
-                "optimizer": opt.state_dict(),
-                "scheduler": sched.state_dict(),
-                "history": history,
-                "train_seconds": elapsed,
-                "world_size": world,
-            }
-            save_checkpoint(last, state, ARCHITECTURE)
-            if val["f1"] > best:
-                best = val["f1"]
-                save_checkpoint(run_dir / "best.pt", state, ARCHITECTURE)
+            best = save_run(
+                run_dir, ARCHITECTURE, val["f1"], best, model=model, opt=opt, sched=sched,
+                epoch=epoch + 1, model_config=mcfg.to_json(), schema=data.schema.to_json(),
+                config=cfg.to_json(), data=data_info, history=history, train_seconds=elapsed,
+                world_size=world,
+            )  # fmt: skip
         if world > 1:
             dist.barrier()
     return last

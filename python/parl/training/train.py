@@ -41,7 +41,6 @@ from parl.training.checkpoint import (
     check_training_options,
     load_checkpoint,
     read_model_config,
-    save_checkpoint,
 )
 from parl.training.config import TrainConfig
 from parl.training.data import (
@@ -55,7 +54,7 @@ from parl.training.data import (
     make_batch,
     split,
 )
-from parl.training.loop import restore_run, train_epoch
+from parl.training.loop import restore_run, save_run, train_epoch
 from parl.training.losses import f1, focal_loss, lr_factor
 
 
@@ -303,23 +302,12 @@ def train_model(
                 f" ({elapsed:.0f} s)",
                 file=sys.stderr,
             )
-            state = {
-                "model_config": mcfg.to_json(),
-                "schema": data.schema.to_json(),
-                "config": cfg.to_json(),
-                "data": data_info,
-                "epoch": epoch + 1,
-                "model": model.state_dict(),
-                "optimizer": opt.state_dict(),
-                "scheduler": sched.state_dict(),
-                "history": history,
-                "train_seconds": elapsed,
-                "world_size": world,
-            }
-            save_checkpoint(last, state)
-            if val["f1_dense"] > best:
-                best = val["f1_dense"]
-                save_checkpoint(run_dir / "best.pt", state)
+            best = save_run(
+                run_dir, "grid", val["f1_dense"], best, model=model, opt=opt, sched=sched,
+                epoch=epoch + 1, model_config=mcfg.to_json(), schema=data.schema.to_json(),
+                config=cfg.to_json(), data=data_info, history=history, train_seconds=elapsed,
+                world_size=world,
+            )  # fmt: skip
         if world > 1:
             dist.barrier()
     return model, last
