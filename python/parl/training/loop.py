@@ -93,3 +93,41 @@ def save_run(
         save_checkpoint(run_dir / "best.pt", state, architecture)
         return score
     return best
+
+
+def start_process(cfg: Any) -> tuple[int, int]:
+    """This process's ``(world, rank)`` (torchrun's environment; gloo DDP when several), its
+    torch threads, seed and deterministic algorithms; refuses a recipe without a dataset; makes
+    the run directory."""
+    import os
+
+    import torch.distributed as dist
+
+    from parl.errors import InputError
+
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("gloo")
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    torch.use_deterministic_algorithms(True)
+    if not cfg.dataset:
+        raise InputError("the training config names no dataset")
+    cfg.run_dir.mkdir(parents=True, exist_ok=True)
+    return world, rank
+
+
+def optimiser(model: nn.Module, cfg: Any, train_rows: int, world: int):
+    """Adam with linear warm-up then cosine decay over ``cfg.epochs``; returns ``(opt, sched,
+    steps per epoch)`` (each of ``world`` processes takes ``cfg.batch_size`` rows a step)."""
+    from parl.training.losses import lr_factor
+
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    steps = max(1, train_rows // (cfg.batch_size * world))
+    total = cfg.epochs * steps
+    warmup = max(1, int(cfg.warmup_epochs * steps))
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: lr_factor(s, warmup, total, cfg.min_lr_ratio)
+    )
+    return opt, sched, steps

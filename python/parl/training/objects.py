@@ -20,7 +20,6 @@ colour, category or location label reaches the model.
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -38,8 +37,8 @@ from parl.models.objects import ObjectModel, ObjectModelConfig
 from parl.training.checkpoint import check_state_dict, load_checkpoint
 from parl.training.config import ObjectTrainConfig
 from parl.training.data import allowed_actions, check_vocabulary, dataset_hash, discover, split
-from parl.training.loop import restore_run, save_run, train_epoch
-from parl.training.losses import f1, focal_loss, lr_factor
+from parl.training.loop import optimiser, restore_run, save_run, start_process, train_epoch
+from parl.training.losses import f1, focal_loss
 
 ARCHITECTURE = "objects"
 
@@ -387,17 +386,8 @@ def train(cfg: ObjectTrainConfig, resume: bool = False, stop_after: int | None =
     """Train ``cfg``; returns ``<run_dir>/last.pt``. ``resume`` continues from it; ``stop_after``
     ends this run after so many epochs (the schedule still spans ``cfg.epochs``)."""
     # --- setup: processes, threads, seeds
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    rank = int(os.environ.get("RANK", "0"))
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group("gloo")
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
-    torch.use_deterministic_algorithms(True)
-    if not cfg.dataset:
-        raise InputError("the training config names no dataset")
+    world, rank = start_process(cfg)
     run_dir = cfg.run_dir
-    run_dir.mkdir(parents=True, exist_ok=True)
     last = run_dir / "last.pt"
 
     # --- data
@@ -428,14 +418,7 @@ def train(cfg: ObjectTrainConfig, resume: bool = False, stop_after: int | None =
     model = ObjectModel(mcfg)
     rollout = ObjectRollout(model, cfg.focal_gamma)
     net: nn.Module = nn.parallel.DistributedDataParallel(rollout) if world > 1 else rollout
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    B = cfg.batch_size
-    steps_per_epoch = max(1, len(train_rows) // (B * world))
-    total = cfg.epochs * steps_per_epoch
-    warmup = max(1, int(cfg.warmup_epochs * steps_per_epoch))
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: lr_factor(s, warmup, total, cfg.min_lr_ratio)
-    )
+    opt, sched, steps_per_epoch = optimiser(model, cfg, len(train_rows), world)
 
     # --- resume
     start_epoch, history, best, elapsed = 0, [], -1.0, 0.0

@@ -54,8 +54,8 @@ from parl.training.data import (
     make_batch,
     split,
 )
-from parl.training.loop import restore_run, save_run, train_epoch
-from parl.training.losses import f1, focal_loss, lr_factor
+from parl.training.loop import optimiser, restore_run, save_run, start_process, train_epoch
+from parl.training.losses import f1, focal_loss
 
 
 class Rollout(nn.Module):
@@ -201,17 +201,8 @@ def train_model(
 ) -> tuple[GridModel, Path]:
     """:func:`train`, also returning this process's trained model."""
     # --- setup: processes, threads, seeds
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    rank = int(os.environ.get("RANK", "0"))
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group("gloo")
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
-    torch.use_deterministic_algorithms(True)
-    if not cfg.dataset:
-        raise InputError("the training config names no dataset")
+    world, rank = start_process(cfg)
     run_dir = cfg.run_dir
-    run_dir.mkdir(parents=True, exist_ok=True)
     last = run_dir / "last.pt"
 
     # --- data: re-tokenised to the discovered schema, every action labelled in every state
@@ -251,14 +242,7 @@ def train_model(
         raise InputError("reach_weight needs the flood channels ([model] flood_steps > 0)")
     rollout = Rollout(model, cfg.focal_gamma, cfg.reach_weight > 0)
     net: nn.Module = nn.parallel.DistributedDataParallel(rollout) if world > 1 else rollout
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    B = cfg.batch_size
-    steps_per_epoch = max(1, len(train_rows) // (B * world))
-    total = cfg.epochs * steps_per_epoch
-    warmup = max(1, int(cfg.warmup_epochs * steps_per_epoch))
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: lr_factor(s, warmup, total, cfg.min_lr_ratio)
-    )
+    opt, sched, steps_per_epoch = optimiser(model, cfg, len(train_rows), world)
 
     if cfg.init_checkpoint:  # fine-tuning: weights only, a fresh optimiser and schedule
         _load_weights(model, cfg.init_checkpoint, data.schema, cfg.dataset)
