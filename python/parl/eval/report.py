@@ -259,7 +259,7 @@ def write_summary(out_dir: str | Path) -> dict[str, Path]:
         "f1": f1,
     }
     paths = {"summary": _write(out / "summary.json", json.dumps(summary, indent=1))}
-    md = ["# BabyAI results", ""]
+    md = ["# BabyAI results" if results or open_loop else "# Feasibility F1", ""]
     if results:
         controllers = sorted({r.get("controller", "oracle") for r in results})
         executed_by = (
