@@ -146,11 +146,9 @@ def eval_gcbc_command(
 ) -> None:
     """GC-BC in the kitchens' closed loop (replanning after every action), on the test seeds."""
     from parl.baselines.gcbc import GCBCPolicy
-    from parl.bundle import write_json
-    from parl.eval.intervals import interval_text, rate_text
     from parl.eval.kitchen import TEST_SEED as KITCHEN_TEST
     from parl.eval.kitchen import column as column_by_name
-    from parl.eval.kitchen import column_record, run_column
+    from parl.eval.kitchen import column_record, run_column, write_record
 
     policy = GCBCPolicy(checkpoint)
     first = KITCHEN_TEST if seed is None else seed
@@ -161,10 +159,4 @@ def eval_gcbc_command(
         record = column_record(name, f"gcbc:{checkpoint}", first, episodes, paper)
         record["supervision"] = {"levels": ["a"], "label": "(a)"}
         record["train_steps"] = policy.steps
-        s = record["summary"]
-        typer.echo(
-            f"{name}: GC-BC success {rate_text(s['success_rate'])}"
-            f" [{interval_text(s['interval'])}] ({s['successes']}/{s['tasks']}; paper"
-            f" {s['paper']}), outcomes {s['outcomes']}"
-        )
-        write_json(out / f"{name}.json", record, indent=None)
+        typer.echo(write_record(record, out, "GC-BC "))

@@ -195,7 +195,7 @@ def train_gcbc(cfg: GCBCConfig, resume: bool = False) -> Path:
         file=sys.stderr,
     )
 
-    def save() -> None:
+    def save(step: int) -> None:
         state = {
             "model_config": mcfg.to_json(),
             "schema": data.schema.to_json(),
@@ -235,9 +235,7 @@ def train_gcbc(cfg: GCBCConfig, resume: bool = False) -> Path:
             elapsed += time.perf_counter() - t0
             t0 = time.perf_counter()
             history.append({"step": step + 1, "loss": float(loss.item()), "seconds": elapsed})
-            step += 1
-            save()
-            step -= 1
+            save(step + 1)
     return last
 
 

@@ -372,10 +372,8 @@ def kitchen_command(
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
     """Closed-loop success on the kitchens' Table 2 columns (replanning after every action)."""
-    from parl.bundle import write_json
-    from parl.eval.intervals import interval_text, rate_text
     from parl.eval.kitchen import TEST_SEED as KITCHEN_TEST
-    from parl.eval.kitchen import VALIDATION_SEED, evaluate_column
+    from parl.eval.kitchen import VALIDATION_SEED, evaluate_column, write_record
 
     first = seed if seed is not None else (VALIDATION_SEED if validation else KITCHEN_TEST)
     given = {"beam_width": beam, "horizon": horizon, "accept_threshold": threshold}
@@ -385,11 +383,4 @@ def kitchen_command(
         record = evaluate_column(
             bundle, name, tasks, first, oracle, progress, gifs=gifs, gif_dir=out, **settings
         )
-        s = record["summary"]
-        typer.echo(
-            f"{name}: success {rate_text(s['success_rate'])} [{interval_text(s['interval'])}]"
-            f" ({s['successes']}/{s['tasks']}; paper {s['paper']}), outcomes {s['outcomes']},"
-            f" plan median {s['plan_ms_median']:.0f} ms"
-        )
-        write_json(out / f"{name}.json", record, indent=None)
-        typer.echo(f"wrote {out / f'{name}.json'}")
+        typer.echo(write_record(record, out))

@@ -269,3 +269,18 @@ def evaluate_column(
     record["search"] = planner.settings.as_dict()
     record["supervision"] = planner.bundle.manifest.get("supervision")
     return record
+
+
+def write_record(record: dict[str, Any], out: Path, label: str = "") -> str:
+    """Write a column's record to ``out/<column>.json`` (compact) and return its summary line."""
+    from parl.bundle import write_json
+    from parl.eval.intervals import interval_text, rate_text
+
+    s, name = record["summary"], record["column"]
+    write_json(out / f"{name}.json", record, indent=None)
+    median = "" if s["plan_ms_median"] is None else f", plan median {s['plan_ms_median']:.0f} ms"
+    return (
+        f"{name}: {label}success {rate_text(s['success_rate'])} [{interval_text(s['interval'])}]"
+        f" ({s['successes']}/{s['tasks']}; paper {s['paper']}), outcomes {s['outcomes']}{median};"
+        f" wrote {out / f'{name}.json'}"
+    )

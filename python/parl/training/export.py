@@ -54,6 +54,20 @@ def snap_margin_for(
     return margin
 
 
+def training_record(ckpt: dict[str, Any], checkpoint: str | Path, architecture: str):
+    """What a bundle's manifest records of the training run behind it (``training``)."""
+    return {
+        "architecture": architecture,
+        "checkpoint": str(checkpoint),
+        "epoch": ckpt.get("epoch"),
+        "train_seconds": ckpt.get("train_seconds"),
+        "world_size": ckpt.get("world_size"),
+        "model_config": ckpt["model_config"],
+        "config": ckpt.get("config"),
+        "validation": ckpt["history"][-1] if ckpt.get("history") else {},
+    }
+
+
 def export_checkpoint(
     checkpoint: str | Path,
     directory: str | Path,
@@ -91,16 +105,8 @@ def export_checkpoint(
     collection = ckpt.get("data", {}).get("collection", {})
     setting = collection.get("setting", "key-door")
     observations = held_out_observations(setting, collection.get("options"))
-    last = ckpt["history"][-1] if ckpt.get("history") else {}
     training = {
-        "architecture": "grid",
-        "checkpoint": str(checkpoint),
-        "epoch": ckpt.get("epoch"),
-        "train_seconds": ckpt.get("train_seconds"),
-        "world_size": ckpt.get("world_size"),
-        "model_config": ckpt["model_config"],
-        "config": ckpt.get("config"),
-        "validation": last,
+        **training_record(ckpt, checkpoint, "grid"),
         "snap_content": margin is not None,
         "snap_margin": margin,
     }

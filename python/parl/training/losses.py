@@ -1,9 +1,12 @@
-"""Loss and schedule pieces every trainer shares: focal loss, warm-up + cosine, F1."""
+"""Loss and schedule pieces every trainer shares: focal loss, the batch loss, warm-up + cosine,
+F1, batches as tensors."""
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -29,3 +32,20 @@ def lr_factor(step: int, warmup: int, total: int, min_ratio: float) -> float:
 def f1(tp: float, fp: float, fn: float) -> float:
     """F1 from counts (0 when there is nothing to find and nothing was found)."""
     return 2 * tp / max(1.0, 2 * tp + fp + fn)
+
+
+def combine(out: dict[str, torch.Tensor], cfg: Any) -> torch.Tensor:
+    """The training loss of one batch from a rollout's sums and counts (each term a mean over its
+    valid entries); the dense and reach terms count where the rollout computed them."""
+    loss = cfg.latent_weight * out["latent_sum"] / out["latent_count"].clamp(min=1)
+    loss = loss + out["feas_sum"] / out["feas_count"].clamp(min=1)
+    if "dense_sum" in out:
+        loss = loss + cfg.dense_weight * out["dense_sum"] / out["dense_count"].clamp(min=1)
+    if "reach_sum" in out:
+        loss = loss + cfg.reach_weight * out["reach_sum"] / out["reach_count"].clamp(min=1)
+    return loss
+
+
+def to_tensors(batch: Any) -> dict[str, torch.Tensor]:
+    """A batch dataclass of numpy arrays as a dict of tensors (what the rollouts take)."""
+    return {k: torch.as_tensor(np.ascontiguousarray(v)) for k, v in vars(batch).items()}

@@ -38,7 +38,7 @@ from parl.training.checkpoint import check_state_dict, load_checkpoint
 from parl.training.config import ObjectTrainConfig
 from parl.training.data import allowed_actions, check_vocabulary, dataset_hash, discover, split
 from parl.training.loop import optimiser, restore_run, save_run, start_process, train_epoch
-from parl.training.losses import f1, focal_loss
+from parl.training.losses import combine, f1, focal_loss, to_tensors
 
 ARCHITECTURE = "objects"
 
@@ -73,16 +73,14 @@ def load_kitchen(
     path: str | Path,
     schema: ActionSchema | None = None,
     limit: int = 0,
-    partial: bool = False,
     scenes: int = 0,
 ) -> KitchenData:
     """Read a kitchen dataset into memory under ``schema`` (discovered from its goals and actions
     when ``None``): its first ``limit`` trajectories (0 = all), or those of its first ``scenes``
-    scenes (0 = all; their shards must be complete, the rest of the collection need not be);
-    ``partial`` reads the shards written so far of a collection under way."""
+    scenes (0 = all; their shards must be complete, the rest of the collection need not be)."""
     from parl.data.dataset import Dataset, shard_name
 
-    with Dataset(path, partial=partial or scenes > 0) as ds:
+    with Dataset(path, partial=scenes > 0) as ds:
         if scenes:
             limit = _scene_prefix(ds, scenes, shard_name)
         if ds.domain != "kitchen":
@@ -315,17 +313,6 @@ class ObjectRollout(nn.Module):
         out["dense_sum"] = (loss * dmask).sum()
         out["dense_count"] = dmask.sum()
         return out
-
-
-def to_tensors(batch: KitchenBatch) -> dict[str, torch.Tensor]:
-    return {k: torch.as_tensor(np.ascontiguousarray(v)) for k, v in vars(batch).items()}
-
-
-def combine(out: dict[str, torch.Tensor], cfg: ObjectTrainConfig) -> torch.Tensor:
-    """The training loss of one batch (each term a mean over its valid entries)."""
-    loss = cfg.latent_weight * out["latent_sum"] / out["latent_count"].clamp(min=1)
-    loss = loss + out["feas_sum"] / out["feas_count"].clamp(min=1)
-    return loss + cfg.dense_weight * out["dense_sum"] / out["dense_count"].clamp(min=1)
 
 
 @torch.no_grad()

@@ -34,6 +34,7 @@ def export_object_checkpoint(checkpoint: str | Path, directory: str | Path) -> P
     """Write the bundle of an object-model ``checkpoint`` to ``directory`` (parity-checked)."""
     from parl.envs.kitchen.base import BOUND
     from parl.models.export import export_bundle
+    from parl.training.export import training_record
 
     ckpt = load_object_checkpoint(checkpoint)
     model, schema = object_model_from_checkpoint(ckpt, str(checkpoint))
@@ -42,17 +43,6 @@ def export_object_checkpoint(checkpoint: str | Path, directory: str | Path) -> P
     setting = options.pop("setting", collection.get("setting", "all-objects"))
     options.pop("withhold", None)  # parity scenes may show any combination
     points, masks = held_out_scenes(setting, options)
-    last = ckpt["history"][-1] if ckpt.get("history") else {}
-    training = {
-        "architecture": "objects",
-        "checkpoint": str(checkpoint),
-        "epoch": ckpt.get("epoch"),
-        "train_seconds": ckpt.get("train_seconds"),
-        "world_size": ckpt.get("world_size"),
-        "model_config": ckpt["model_config"],
-        "config": ckpt.get("config"),
-        "validation": last,
-    }
     return export_bundle(
         directory,
         encoder=model.encoder,
@@ -64,7 +54,7 @@ def export_object_checkpoint(checkpoint: str | Path, directory: str | Path) -> P
         example_masks=masks,
         num_objects=int(points.shape[1]),
         domain="kitchen",
-        training=training,
+        training=training_record(ckpt, checkpoint, "objects"),
         data=ckpt.get("data"),
         observation_range=(-BOUND, BOUND),
     )

@@ -44,7 +44,6 @@ from parl.training.checkpoint import (
 )
 from parl.training.config import TrainConfig
 from parl.training.data import (
-    Batch,
     Trajectories,
     allowed_actions,
     check_vocabulary,
@@ -55,7 +54,7 @@ from parl.training.data import (
     split,
 )
 from parl.training.loop import optimiser, restore_run, save_run, start_process, train_epoch
-from parl.training.losses import f1, focal_loss
+from parl.training.losses import combine, f1, focal_loss, to_tensors
 
 
 class Rollout(nn.Module):
@@ -111,21 +110,6 @@ class Rollout(nn.Module):
             out["dense_sum"] = (loss * dmask).sum()
             out["dense_count"] = dmask.sum()
         return out
-
-
-def to_tensors(batch: Batch) -> dict[str, torch.Tensor]:
-    return {k: torch.as_tensor(np.ascontiguousarray(v)) for k, v in vars(batch).items()}
-
-
-def combine(out: dict[str, torch.Tensor], cfg: TrainConfig) -> torch.Tensor:
-    """The training loss of one batch (each term a mean over its valid entries)."""
-    loss = cfg.latent_weight * out["latent_sum"] / out["latent_count"].clamp(min=1)
-    loss = loss + out["feas_sum"] / out["feas_count"].clamp(min=1)
-    if "dense_sum" in out:
-        loss = loss + cfg.dense_weight * out["dense_sum"] / out["dense_count"].clamp(min=1)
-    if "reach_sum" in out:
-        loss = loss + cfg.reach_weight * out["reach_sum"] / out["reach_count"].clamp(min=1)
-    return loss
 
 
 @torch.no_grad()
