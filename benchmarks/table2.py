@@ -12,11 +12,11 @@ figure, each row's supervision, and the F1 rows (k .. k+5). A missing file print
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 from parl.eval.kitchen import COLUMNS
+from parl.eval.report import read_setting
 
 ROWS = (("Goal-Conditioned BC", "gcbc", "paper_gcbc"), ("Ours", "ours", "paper"))
 #: (setting, generalisation, test file, train file): one training set serves both All-Objects
@@ -34,7 +34,7 @@ SUPERVISION = (
 
 
 def _read(path: Path) -> dict[str, Any] | None:
-    return json.loads(path.read_text()) if path.exists() else None
+    return read_setting(path) if path.exists() else None
 
 
 def build(root: Path) -> dict[str, Any]:
@@ -42,7 +42,7 @@ def build(root: Path) -> dict[str, Any]:
     for label, directory, paper_key in ROWS:
         cells = []
         for name, col in COLUMNS.items():
-            record = _read(root / directory / f"{name}.json")
+            record = _read(root / directory / f"{name}.json.xz")
             s = record["summary"] if record else None
             cells.append(
                 {

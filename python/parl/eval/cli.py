@@ -367,6 +367,13 @@ def kitchen_command(
     oracle: Annotated[
         bool, typer.Option(help="plan with the symbolic oracle instead (validates the harness)")
     ] = False,
+    selector: Annotated[
+        str,
+        typer.Option(
+            help="who grounds each action: 'oracle' (the true scene), 'learned' (the bundle's"
+            " selector/) or a selector bundle directory"
+        ),
+    ] = "oracle",
     out: Annotated[Path, typer.Option(help="results directory")] = Path("runs/eval/kitchen"),
     gifs: Annotated[int, typer.Option(help="write the first N episodes as GIFs")] = 0,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
@@ -381,6 +388,7 @@ def kitchen_command(
     out.mkdir(parents=True, exist_ok=True)
     for name in column:
         record = evaluate_column(
-            bundle, name, tasks, first, oracle, progress, gifs=gifs, gif_dir=out, **settings
-        )
+            bundle, name, tasks, first, oracle, progress, gifs=gifs, gif_dir=out,
+            selector=selector, **settings,
+        )  # fmt: skip
         typer.echo(write_record(record, out))

@@ -3,9 +3,10 @@
 An episode: reset a test scene of the column's split, then up to 5 times (the env's limit) plan
 from the current point clouds to the goal, execute the plan's first action, and replan; the
 actions that failed since the last success (the scene is unchanged since) are excluded from the
-next plan's first step. The executing "selector" is
-the oracle one: the env grounds the abstract action in the true scene (which object to grasp,
-where to put it). Success is the env's: an action matching the goal succeeded.
+next plan's first step. The "selector" executes the plan's first action: the oracle one
+grounds its words in the true scene (which object to grasp, where to put it); a learned one
+(:mod:`parl.policies.selector`) picks the slot from the clouds, and the env executes the
+action's verb on that slot. Success is the env's: an action matching the goal succeeded.
 
 Seeds: test tasks from :data:`TEST_SEED`, validation tasks (where search settings are chosen)
 from :data:`VALIDATION_SEED`; data collection draws its scenes from another random stream, so
@@ -75,6 +76,7 @@ class KitchenStep:
     score: float
     plan_ms: float
     reason: str = ""
+    executed: str = ""  # the action a learned selector's slot made of it ("" for the oracle)
 
 
 @dataclass
@@ -96,14 +98,27 @@ class KitchenEpisode:
 #: A policy of the loop: (observation, goal sentence, actions to exclude) -> the plan's actions
 #: (first executed), its score, and how long it took in ms.
 Proposer = Callable[[dict[str, np.ndarray], str, list[Any]], tuple[list[Any], float]]
+#: A learned selector: (observation, abstract action) -> the slot to act on.
+Selector = Callable[[dict[str, np.ndarray], Any], int]
+
+
+def learned_selector(selector: Any) -> Selector:
+    """A loaded selector bundle (:func:`parl.policies.selector_bundle.load_selector`) as the
+    loop's selector."""
+    return lambda obs, action: selector.select(obs["points"], obs["object_mask"], action)
 
 
 def run_episode(
-    env, propose: Proposer, seed: int, frames: list[np.ndarray] | None = None
+    env,
+    propose: Proposer,
+    seed: int,
+    frames: list[np.ndarray] | None = None,
+    select: Selector | None = None,
 ) -> KitchenEpisode:
     """Plan, act, replan until the goal succeeds, no plan is found, or the env's steps run out;
-    with ``frames``, a captioned picture of the scene is appended before every action and at the
-    end (the plan drawn over the scene, for an episode GIF)."""
+    each first action is executed on the slot ``select`` picks (the oracle's grounding when
+    None). With ``frames``, a captioned picture of the scene is appended before every action
+    and at the end (the plan drawn over the scene, for an episode GIF)."""
     from parl.envs.kitchen import SCHEMA
 
     obs, info = env.reset(seed=seed)
@@ -120,10 +135,12 @@ def run_episode(
             ep.outcome = "no plan"
             return ep
         first = actions[0]
-        obs, reward, done, truncated, info = env.step(SCHEMA.action_index[first])
+        slot = None if select is None else select(obs, first)
+        obs, reward, done, truncated, info = env.step_selected(SCHEMA.action_index[first], slot)
         ep.steps.append(
             KitchenStep(str(first), bool(info["feasible"]), [str(a) for a in actions],
-                        round(float(score), 4), round(ms, 1), str(info.get("reason") or ""))
+                        round(float(score), 4), round(ms, 1), str(info.get("reason") or ""),
+                        "" if select is None else info["executed"])
         )  # fmt: skip
         # a failed action leaves the scene as it was: every action that failed since the last
         # success would fail again, so all of them are excluded from the next first step
@@ -200,10 +217,11 @@ def run_column(
     camera: dict[str, Any] | None = None,
     gifs: int = 0,
     gif_dir: Path = Path("."),
+    select: Selector | None = None,
 ) -> list[KitchenEpisode]:
     """``num_tasks`` episodes of a Table 2 column (seeds ``seed, seed + 1, ...``), each planned
-    by the proposer ``make_proposer(env)`` returns; the first ``gifs`` episodes are also written
-    as GIFs to ``gif_dir``."""
+    by the proposer ``make_proposer(env)`` returns and executed by ``select`` (the oracle when
+    None); the first ``gifs`` episodes are also written as GIFs to ``gif_dir``."""
     from tqdm import tqdm
 
     env = column(name).make_env(**(camera or {}))
@@ -213,7 +231,7 @@ def run_column(
     try:
         for s in bar:
             frames: list[np.ndarray] | None = [] if gifs and s - seed < gifs else None
-            episodes.append(run_episode(env, propose, s, frames))
+            episodes.append(run_episode(env, propose, s, frames, select))
             if frames:
                 from parl.eval.frames import write_gif
 
@@ -225,7 +243,12 @@ def run_column(
 
 
 def column_record(
-    name: str, planner: str, seed: int, episodes: list[KitchenEpisode], paper: float | None = None
+    name: str,
+    planner: str,
+    seed: int,
+    episodes: list[KitchenEpisode],
+    paper: float | None = None,
+    selector: str = "oracle",
 ) -> dict[str, Any]:
     """What a results file holds for one column: its summary (against ``paper``, by default the
     paper's figure for ours) and every episode."""
@@ -235,7 +258,7 @@ def column_record(
         "setting": col.setting,
         "split": col.split,
         "planner": planner,
-        "selector": "oracle",
+        "selector": selector,
         "seed": seed,
         "summary": summarise(episodes, col.paper if paper is None else paper),
         "episodes": [e.to_json() for e in episodes],
@@ -252,35 +275,44 @@ def evaluate_column(
     camera: dict[str, Any] | None = None,
     gifs: int = 0,
     gif_dir: Path = Path("."),
+    selector: str = "oracle",
     **settings: Any,
 ) -> dict[str, Any]:
-    """A column run with the bundle's planner (or the symbolic ``oracle``): its record."""
+    """A column run with the bundle's planner (or the symbolic ``oracle``): its record.
+    ``selector``: "oracle", "learned" (the bundle's ``selector/``) or a selector bundle."""
     from parl.planner import load
+    from parl.policies.selector_bundle import load_selector
 
+    select = None
+    if selector != "oracle":
+        select = learned_selector(load_selector(bundle if selector == "learned" else selector))
     planner = None if oracle else load(bundle)
     if planner is None:
-        episodes = run_column(name, oracle_proposer, num_tasks, seed, progress, camera)
-        return column_record(name, "oracle", seed, episodes)
+        episodes = run_column(
+            name, oracle_proposer, num_tasks, seed, progress, camera, select=select
+        )
+        return column_record(name, "oracle", seed, episodes, selector=selector)
     propose = planner_proposer(planner, **settings)
     episodes = run_column(
-        name, lambda env: propose, num_tasks, seed, progress, camera, gifs, gif_dir
+        name, lambda env: propose, num_tasks, seed, progress, camera, gifs, gif_dir, select
     )
-    record = column_record(name, str(bundle), seed, episodes)
+    record = column_record(name, str(bundle), seed, episodes, selector=selector)
     record["search"] = planner.settings.as_dict()
     record["supervision"] = planner.bundle.manifest.get("supervision")
     return record
 
 
 def write_record(record: dict[str, Any], out: Path, label: str = "") -> str:
-    """Write a column's record to ``out/<column>.json`` (compact) and return its summary line."""
-    from parl.bundle import write_json
+    """Write a column's record to ``out/<column>.json.xz`` and return its summary line."""
     from parl.eval.intervals import interval_text, rate_text
+    from parl.eval.report import write_compressed
 
     s, name = record["summary"], record["column"]
-    write_json(out / f"{name}.json", record, indent=None)
+    out.mkdir(parents=True, exist_ok=True)
+    write_compressed(out / f"{name}.json.xz", record)
     median = "" if s["plan_ms_median"] is None else f", plan median {s['plan_ms_median']:.0f} ms"
     return (
         f"{name}: {label}success {rate_text(s['success_rate'])} [{interval_text(s['interval'])}]"
         f" ({s['successes']}/{s['tasks']}; paper {s['paper']}), outcomes {s['outcomes']}{median};"
-        f" wrote {out / f'{name}.json'}"
+        f" wrote {out / f'{name}.json.xz'}"
     )

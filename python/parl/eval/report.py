@@ -43,7 +43,12 @@ def write_setting(result: SettingResult, out_dir: str | Path) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{PREFIX[MODES[result.replan]]}-{result.setting.name}.json.xz"
-    data = lzma.compress(json.dumps(result.to_json()).encode(), preset=9 | lzma.PRESET_EXTREME)
+    return write_compressed(path, result.to_json())
+
+
+def write_compressed(path: Path, record: dict[str, Any]) -> Path:
+    """Write ``record`` as xz-compressed compact JSON to ``path``, atomically and byte-stable."""
+    data = lzma.compress(json.dumps(record).encode(), preset=9 | lzma.PRESET_EXTREME)
     return _write(path, data)
 
 

@@ -61,3 +61,25 @@ def skills_command(
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(report, indent=1) + "\n")
         typer.echo(f"wrote {out}")
+
+
+@policy_app.command("train-selector")
+def train_selector_command(
+    config: Annotated[Path, typer.Argument(help="selector config (TOML) under training/kitchen/")],
+    resume: Annotated[bool, typer.Option(help="continue from <run dir>/last.pt")] = False,
+) -> None:
+    """Train the kitchen's learned selector (the 3-D low-level policy) from demonstrations."""
+    from parl.policies.selector import SelectorConfig, train_selector
+
+    typer.echo(f"trained: {train_selector(SelectorConfig.load(config), resume=resume)}")
+
+
+@policy_app.command("export-selector")
+def export_selector_command(
+    checkpoint: Annotated[Path, typer.Argument(help="a selector checkpoint (last.pt)")],
+    out: Annotated[Path, typer.Argument(help="the selector bundle directory to write")],
+) -> None:
+    """Export a selector checkpoint to ONNX (parity-checked against torch on rendered scenes)."""
+    from parl.policies.selector_bundle import export_selector
+
+    typer.echo(f"wrote {export_selector(checkpoint, out)}")

@@ -15,7 +15,11 @@ from parl.models.grid import GridModel, GridModelConfig
 FORMAT = "parl-checkpoint/1"
 ARCHITECTURE = "grid"
 #: What each architecture name means, for error messages.
-ARCHITECTURES = {"grid": "the BabyAI grid model", "objects": "the kitchen object model"}
+ARCHITECTURES = {
+    "grid": "the BabyAI grid model",
+    "objects": "the kitchen object model",
+    "selector": "the kitchen's learned selector",
+}
 
 #: Training options earlier versions had, with the value that switched them off: a run recorded
 #: with one on cannot be resumed identically (its weights still load and export).

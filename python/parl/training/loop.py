@@ -54,13 +54,15 @@ def train_epoch(
     return float(loss.item()), time.perf_counter() - t0
 
 
-def restore_run(ckpt: dict[str, Any], opt: torch.optim.Optimizer, sched: Any):
+def restore_run(
+    ckpt: dict[str, Any], opt: torch.optim.Optimizer, sched: Any, score: str = "f1_dense"
+):
     """A checkpoint's optimiser and schedule restored; returns ``(start epoch, history, best
-    dense F1, training seconds)``."""
+    ``score`` of its history, training seconds)``."""
     opt.load_state_dict(ckpt["optimizer"])
     sched.load_state_dict(ckpt["scheduler"])
     history = list(ckpt["history"])
-    best = max([h["f1_dense"] for h in history], default=-1.0)
+    best = max([h[score] for h in history], default=-1.0)
     return int(ckpt["epoch"]), history, best, float(ckpt.get("train_seconds", 0.0))
 
 

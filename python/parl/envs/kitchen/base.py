@@ -5,6 +5,7 @@
 * **Actions**: ``Discrete(360)``, the index of an abstract action in :data:`SCHEMA` order,
   executed by the floating-gripper primitive (:mod:`parl.envs.kitchen.world`). An action on an
   object absent from the scene is infeasible (``info["reason"]`` says why), not an error.
+  :meth:`KitchenEnv.step_selected` executes an action on the slot a low-level selector chose.
 * **Reward**: 1 when an action matching the goal succeeds, else 0.
 * **Termination**: that success; truncation after ``max_steps`` abstract actions (5, as the
   paper's evaluation).
@@ -33,7 +34,7 @@ from parl.envs.kitchen.observation import (
     observe,
 )
 from parl.envs.kitchen.scene import Scene, SceneOptions, sample_scene
-from parl.envs.kitchen.world import SCHEMA, KitchenWorld
+from parl.envs.kitchen.world import SCHEMA, KitchenWorld, Outcome
 from parl.errors import InputError, ParlError
 
 MAX_STEPS = 5
@@ -129,15 +130,29 @@ class KitchenEnv(gym.Env):
         return self._observe(), self._info()
 
     def step(self, action: int):
+        return self.step_selected(action, None)
+
+    def step_selected(self, action: int, slot: int | None):
+        """:meth:`step` with the low-level choice made by a selector: the abstract action's verb
+        applied to observation slot ``slot`` (the object to pick, or the location to put the
+        held one), whatever the action's words name; ``None`` grounds the words in the true
+        scene (the oracle selector). ``info["executed"]`` is the action that was attempted."""
         if not 0 <= int(action) < len(SCHEMA.actions):
             raise InputError(f"action {action} is outside Discrete({len(SCHEMA.actions)})")
         if self.goal is None:
             raise InputError("call reset() before step()")
         a = SCHEMA.actions[int(action)]
-        out = self.world.execute(a, self.steps)
+        if slot is not None and not 0 <= int(slot) < NUM_SLOTS:
+            raise InputError(f"slot {slot} is outside 0..{NUM_SLOTS - 1}")
+        done_by = a if slot is None else self.world.grounded(a.verb, int(slot))
+        if done_by is None:
+            out = Outcome(False, f"slot {slot} holds nothing to {a.verb}")
+        else:
+            out = self.world.execute(done_by, self.steps)
         self.steps += 1
-        done = out.success and self.goal.matches(a)
+        done = out.success and done_by is not None and self.goal.matches(done_by)
         info = {**self._info(), "action": str(a), "feasible": out.success, "reason": out.reason}
+        info["executed"] = "" if done_by is None else str(done_by)
         truncated = not done and self.steps >= self.max_steps
         return self._observe(), float(done), done, truncated, info
 

@@ -262,6 +262,25 @@ class KitchenWorld:
         self.held = None
         return Outcome(True)
 
+    def grounded(self, verb: str, slot: int) -> AbstractAction | None:
+        """The abstract action that acting on observation slot ``slot`` is (the selector's
+        output, :mod:`parl.envs.kitchen.observation` layout): ``pick`` the object in that slot
+        from where it rests, or ``place`` the held object at that slot's location; None when the
+        slot holds no such thing (a location to pick, an object to place on, nothing held)."""
+        if verb == "pick":
+            i = slot - len(LOCATIONS)
+            if not 0 <= i < len(self.specs) or self.held is not None:
+                return None
+            where = self.region_of(i)
+            if where is None:
+                return None
+            s = self.specs[i]
+            return AbstractAction.of("pick", f"{s.colour} {s.category}", where)
+        if verb == "place" and 0 <= slot < len(LOCATIONS) and self.held is not None:
+            s = self.specs[self.held]
+            return AbstractAction.of("place", f"{s.colour} {s.category}", LOCATIONS[slot])
+        return None
+
     def candidate_actions(self) -> list[AbstractAction]:
         """The actions naming objects in the scene (pick and place at every location)."""
         return [
