@@ -18,7 +18,13 @@ from typing import Any
 from parl.eval.kitchen import COLUMNS
 from parl.eval.report import read_setting
 
-ROWS = (("Goal-Conditioned BC", "gcbc", "paper_gcbc"), ("Ours", "ours", "paper"))
+#: (label, results directory, the paper's figure): ours with the oracle selector (the env grounds
+#: each action in the true scene) and with the learned one (the paper's 3-D low-level policy).
+ROWS = (
+    ("Goal-Conditioned BC", "gcbc", "paper_gcbc"),
+    ("Ours, oracle selector", "ours", "paper"),
+    ("Ours, learned selector", "ours-learned-selector", "paper"),
+)
 #: (setting, generalisation, test file, train file): one training set serves both All-Objects
 #: splits (the paper's training side of both), so the two rows share their train F1.
 F1_ROWS = (
@@ -28,8 +34,9 @@ F1_ROWS = (
      "all-objects-new-environment"),
 )  # fmt: skip
 SUPERVISION = (
-    "Supervision: (a) demonstrations and failure trajectories; (b) the simulator's outcome of"
-    " every action in each visited state. No colour, category or location labels."
+    "Supervision: GC-BC (a) demonstrations; ours (a) demonstrations and failure trajectories and"
+    " (b) the simulator's outcome of every action in each visited state; the learned selector (a),"
+    " its targets read off the demonstrations' clouds. No colour, category or location labels."
 )
 
 
@@ -128,9 +135,11 @@ def chart(table: dict[str, Any], path: Path) -> None:
             [v - (c["interval"] or [v, v])[0] for v, c in zip(vals, row["cells"], strict=True)],
             [(c["interval"] or [v, v])[1] - v for v, c in zip(vals, row["cells"], strict=True)],
         ]
-        ax.bar(x + (i - 0.5) * 0.38, vals, 0.36, yerr=err, capsize=3, label=row["label"])
-        ax.scatter(x + (i - 0.5) * 0.38, [c["paper"] for c in row["cells"]], marker="_",
-                   s=300, color="black", zorder=3)  # fmt: skip
+        width = 0.8 / len(table["rows"])
+        at = x + (i - (len(table["rows"]) - 1) / 2) * width
+        ax.bar(at, vals, width * 0.95, yerr=err, capsize=3, label=row["label"])
+        ax.scatter(at, [c["paper"] for c in row["cells"]], marker="_",
+                   s=200, color="black", zorder=3)  # fmt: skip
     ax.set_xticks(x, [n.replace("-", " ") for n in names], fontsize=8)
     ax.set_ylim(0, 1)
     ax.set_ylabel("success (95% Wilson)")

@@ -159,6 +159,32 @@ def test_near_misses_are_one_word_from_a_feasible_action(dataset):
         ObjectTrainConfig.from_dict({"name": "x", "dataset": "d", "near_misses": 0.8})
 
 
+def test_the_mirror_swaps_left_and_right_only(dataset):
+    """Reflecting a suffix negates x, swaps the two counters' words in its actions, and moves
+    every label to the mirrored action; nothing else changes."""
+    from parl.training.mirror import LEFT, RIGHT, Mirror
+
+    data = load_kitchen(dataset)
+    m = Mirror.of(data.schema)
+    assert (m.actions[m.actions] == np.arange(len(m.actions))).all()  # an involution
+    for a, b in enumerate(m.actions):
+        words = set(data.schema.actions[a].args[1])
+        assert (a != b) == bool(words & {LEFT, RIGHT})
+    choices = allowed_actions(data.schema, withheld(data.collection))
+    rows = np.arange(8)
+    plain = make_batch(data, rows, np.random.default_rng(0), 6, 4, choices, 0.5, 32, False)
+    flipped = make_batch(
+        data, rows, np.random.default_rng(0), 6, 4, choices, 0.5, 32, False, mirror=1.0, mirrors=m
+    )
+    assert np.array_equal(flipped.states[..., 0], -plain.states[..., 0])
+    assert np.array_equal(flipped.states[..., 1:], plain.states[..., 1:])
+    assert np.array_equal(flipped.actions, m.tokens[plain.actions])
+    vocab = list(data.schema.vocabulary)
+    assert (flipped.actions == vocab.index(LEFT)).sum() == (
+        plain.actions == vocab.index(RIGHT)
+    ).sum()
+
+
 def test_the_model_does_not_depend_on_the_slot_order():
     """Permuting the clouds permutes the object tokens and leaves every feasibility unchanged:
     no slot index (which would name the locations) reaches the model."""

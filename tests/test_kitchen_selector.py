@@ -95,6 +95,8 @@ def test_export_matches_torch_and_the_env_executes_the_selected_slot(trained, tm
             )[0].numpy()
         shown = obs["object_mask"].astype(bool)
         assert np.abs(logits - want)[shown].max() < 1e-4
+        assert first.verb == "pick"  # a pick chooses among the object slots only
+        assert selector.select(obs["points"], obs["object_mask"], first) >= NUM_LOCATIONS
         with pytest.raises(InputError, match="shape"):
             selector.select(obs["points"][:5], obs["object_mask"], first)
         # the oracle's slot for the plan's first pick: the object it names

@@ -46,3 +46,38 @@ def test_torchrun_two_processes(tmp_path):
     for k, v in ranks[0].items():
         assert torch.equal(v, ranks[1][k]), k
         assert torch.equal(v, ckpt["model"][k]), k
+
+
+def test_torchrun_trains_the_object_model(tmp_path):
+    """The kitchen object model's trainer under ``torchrun --nproc_per_node 2``: both ranks end
+    with the same parameters, those of the checkpoint."""
+    from parl.data.kitchen_demos import KitchenCollectConfig
+
+    data = tmp_path / "data"
+    config = KitchenCollectConfig(
+        "sink", 4, seed=7, shard_size=2, camera={"width": 64, "height": 48}
+    )
+    collect(data, config, workers=1, progress=False)
+    out = tmp_path / "run"
+    recipe = tmp_path / "tiny-objects.toml"
+    recipe.write_text(
+        'architecture = "objects"\nname = "tiny-objects"\nepochs = 2\nbatch_size = 8\n'
+        "val_fraction = 0.2\ndense_actions = 8\nnear_misses = 0.25\nthreads = 1\n"
+        "progress = false\n[model]\ndim = 32\nheads = 2\nencoder_points = 32\n"
+        "point_widths = [16, 32]\nencoder_layers = 1\ntransition_layers = 1\n"
+        "feasibility_layers = 1\n"
+    )
+    cmd = [
+        sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+        "--master_port", "29533", "-m", "parl.training.objects", str(recipe),
+        f"--dataset={data}", f"--out-dir={out}", "--dump-params",
+    ]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    ckpt = load_checkpoint(out / "last.pt", "objects")
+    assert ckpt["world_size"] == 2 and ckpt["epoch"] == 2
+    ranks = [torch.load(out / f"params-rank{r}.pt") for r in (0, 1)]
+    for k, v in ranks[0].items():
+        assert torch.equal(v, ranks[1][k]), k
+        assert torch.equal(v, ckpt["model"][k]), k

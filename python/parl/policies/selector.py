@@ -4,7 +4,8 @@ The paper's 3-D low-level policy outputs "either an object to pick, or an object
 current holding object on" (a pick-and-place primitive does the rest). :class:`ObjectSelector`
 reads a state's slot clouds and an abstract action's words and scores the 11 slots: for
 ``(pick X L)`` the cloud of the object to grasp, for ``(place X L)`` the location to put the
-held object. :meth:`parl.envs.kitchen.base.KitchenEnv.step_selected` executes the choice.
+held object (:func:`candidate_slots`: a pick chooses among the object slots, a place among the
+location slots). :meth:`parl.envs.kitchen.base.KitchenEnv.step_selected` executes the choice.
 
 **Supervision (a)**, read from the demonstrations' own clouds (:func:`selection_targets`): the
 object a step acted on is the object slot whose cloud centre moved most between the state before
@@ -38,6 +39,7 @@ from parl.models.objects import (
     WordTokens,
 )
 from parl.tomlconfig import load_toml_config
+from parl.training.mirror import Mirror
 
 ARCHITECTURE = "selector"
 NUM_LOCATIONS = 5  # slots 0-4 of the observation layout are the locations
@@ -65,6 +67,7 @@ class SelectorConfig:
     warmup_epochs: float = 0.25  # linear warm-up length, then cosine decay
     min_lr_ratio: float = 0.0  # the cosine ends at lr * min_lr_ratio
     grad_clip: float = 1.0  # clip the gradient norm to this
+    mirror: float = 0.5  # share of steps reflected along the counters (parl.training.mirror)
     threads: int = 2  # torch intra-op threads
     progress: bool = True  # show a tqdm progress bar
     model: ObjectModelConfig = field(default_factory=ObjectModelConfig)  # architecture ([model])
@@ -129,6 +132,15 @@ class ObjectSelector(nn.Module):
         scores = self.pointer_query(q) @ self.pointer_key(tokens).transpose(-1, -2)
         logits = scores[:, 0] * self.cfg.dim**-0.5
         return logits.masked_fill(~mask, MASKED)
+
+
+def candidate_slots(pick: np.ndarray | torch.Tensor, num_slots: int = 11):
+    """The slots a verb can act on, bool ``[..., num_slots]``: a pick grasps an object (slots
+    from :data:`NUM_LOCATIONS` on), a place puts the held object at a location (the first
+    slots): the observation's layout, not a concept."""
+    lib = torch if isinstance(pick, torch.Tensor) else np
+    is_object = lib.arange(num_slots) >= NUM_LOCATIONS
+    return is_object == pick[..., None]
 
 
 def selection_targets(
@@ -209,14 +221,32 @@ def location_agreement(data: Any, samples: SelectionSamples) -> float:
     return float((named[place] == samples.target[place]).mean()) if place.any() else float("nan")
 
 
-def _batch(data: Any, samples: SelectionSamples, rows: np.ndarray, points: int, rng) -> dict:
+def _batch(
+    data: Any,
+    samples: SelectionSamples,
+    rows: np.ndarray,
+    points: int,
+    rng: np.random.Generator | None,
+    mirror: float = 0.0,
+    mirrors: Mirror | None = None,
+) -> dict:
+    """Inputs of ``rows``: with ``rng`` a random subset of ``points`` points per cloud and a
+    share ``mirror`` of the steps reflected (the target slot is unchanged: the same clouds)."""
     idx = samples.state[rows]
-    pick = rng.choice(data.states.shape[2], points, replace=False) if rng is not None else None
-    clouds = data.states[idx][:, :, pick] if pick is not None else data.states[idx][:, :, :points]
+    actions = data.actions[samples.action[rows]]
+    pick = actions[:, 0] == data.schema.vocabulary.index("pick")
+    sub = rng.choice(data.states.shape[2], points, replace=False) if rng is not None else None
+    clouds = data.states[idx][:, :, sub] if sub is not None else data.states[idx][:, :, :points]
+    clouds = clouds.astype(np.float32)
+    if rng is not None and mirror > 0 and mirrors is not None:
+        flip = rng.random(len(rows)) < mirror
+        clouds[flip] = Mirror.clouds(clouds[flip])
+        actions = np.where(flip[:, None], mirrors.tokens[actions], actions)
     return {
-        "observation": torch.as_tensor(clouds.astype(np.float32)),
+        "candidates": torch.as_tensor(candidate_slots(pick, data.masks.shape[1])),
+        "observation": torch.as_tensor(clouds),
         "mask": torch.as_tensor(data.masks[idx]),
-        "action": torch.as_tensor(data.actions[samples.action[rows]]),
+        "action": torch.as_tensor(actions),
         "target": torch.as_tensor(samples.target[rows]),
     }
 
@@ -228,6 +258,7 @@ class _Loss(nn.Module):
 
     def forward(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
         logits = self.model(b["observation"], b["mask"], b["action"])
+        logits = logits.masked_fill(~b["candidates"], MASKED)
         return nn.functional.cross_entropy(logits, b["target"])
 
 
@@ -237,9 +268,9 @@ def accuracy(model: ObjectSelector, data: Any, samples: SelectionSamples, rows: 
     with torch.no_grad():
         for lo in range(0, len(rows), 256):
             b = _batch(data, samples, rows[lo : lo + 256], model.cfg.encoder_points, None)
-            hits += int(
-                (model(b["observation"], b["mask"], b["action"]).argmax(-1) == b["target"]).sum()
-            )
+            logits = model(b["observation"], b["mask"], b["action"])
+            best = logits.masked_fill(~b["candidates"], MASKED).argmax(-1)
+            hits += int((best == b["target"]).sum())
     return hits / max(1, len(rows))
 
 
@@ -270,6 +301,7 @@ def train_selector(cfg: SelectorConfig, resume: bool = False) -> Path:
     )  # fmt: skip
     model = ObjectSelector(mcfg)
     net = _Loss(model)
+    mirrors = Mirror.of(data.schema)
     opt, sched, steps = optimiser(model, cfg, len(train_rows), world)
     last = cfg.run_dir / "last.pt"
     start, history, best, elapsed = 0, [], -1.0, 0.0
@@ -295,7 +327,9 @@ def train_selector(cfg: SelectorConfig, resume: bool = False) -> Path:
         t0 = time.perf_counter()
         loss, _ = train_epoch(
             net, list(model.parameters()), opt, sched, cfg, train_rows, epoch, steps,
-            lambda rows, rng: _batch(data, samples, rows, mcfg.encoder_points, rng),
+            lambda rows, rng: _batch(
+                data, samples, rows, mcfg.encoder_points, rng, cfg.mirror, mirrors
+            ),
             lambda out: out, rank, world,
         )  # fmt: skip
         model.eval()

@@ -112,8 +112,12 @@ class OnnxSelector:
         return self.session.run(["logits"], feeds)[0][0]
 
     def select(self, points: np.ndarray, mask: np.ndarray, action: Any) -> int:
-        """The best-scored slot."""
-        return int(np.argmax(self.logits(points, mask, action)))
+        """The best-scored slot among those the action's verb can act on."""
+        from parl.policies.selector import candidate_slots
+
+        logits = self.logits(points, mask, action)
+        allowed = candidate_slots(np.asarray(action.verb == "pick"), len(logits))
+        return int(np.argmax(np.where(allowed, logits, -np.inf)))
 
 
 def load_selector(path: str | Path) -> OnnxSelector:

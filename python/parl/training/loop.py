@@ -133,3 +133,30 @@ def optimiser(model: nn.Module, cfg: Any, train_rows: int, world: int):
         opt, lambda s: lr_factor(s, warmup, total, cfg.min_lr_ratio)
     )
     return opt, sched, steps
+
+
+def worker_arguments(args: list[str], usage: str, cfg_class: Any) -> tuple[Any, dict[str, str]]:
+    """What a trainer's ``python -m`` entry point (torchrun's worker) reads: ``CONFIG`` and the
+    options ``--resume``, ``--dataset=D``, ``--out-dir=O``, ``--epochs=N``, ``--dump-params``;
+    returns the config with those applied and the options."""
+    from dataclasses import replace
+
+    options = dict(a[2:].partition("=")[::2] for a in args if a.startswith("--"))
+    paths = [a for a in args if not a.startswith("--")]
+    if len(paths) != 1:
+        raise SystemExit(usage)
+    cfg = cfg_class.load(paths[0])
+    if options.get("dataset"):
+        cfg = replace(cfg, dataset=options["dataset"])
+    if options.get("out-dir"):
+        cfg = replace(cfg, out_dir=options["out-dir"])
+    if options.get("epochs"):
+        cfg = replace(cfg, epochs=int(options["epochs"]))
+    return cfg, options
+
+
+def dump_parameters(model: nn.Module, run_dir: Any) -> None:
+    """Write this rank's parameters to ``<run dir>/params-rank<r>.pt`` (to check DDP agrees)."""
+    import os
+
+    torch.save(model.state_dict(), run_dir / f"params-rank{os.environ.get('RANK', '0')}.pt")

@@ -39,6 +39,7 @@ from parl.training.config import ObjectTrainConfig
 from parl.training.data import allowed_actions, check_vocabulary, dataset_hash, discover, split
 from parl.training.loop import optimiser, restore_run, save_run, start_process, train_epoch
 from parl.training.losses import combine, f1, focal_loss, to_tensors
+from parl.training.mirror import Mirror
 
 ARCHITECTURE = "objects"
 
@@ -250,13 +251,16 @@ def make_batch(
     jitter: bool = True,
     near_misses: float = 0.0,
     neighbours: np.ndarray | None = None,
+    mirror: float = 0.0,
+    mirrors: Mirror | None = None,
 ) -> KitchenBatch:
     """A suffix of each trajectory in ``rows`` (random with ``rng``, else from its start).
 
     ``dense`` actions per state are drawn among ``choices`` (with ``rng``; a share ``positives``
     of them among the feasible ones, a share ``near_misses`` one word away from a feasible one
     by ``neighbours`` (:func:`one_word_neighbours`), the rest uniformly), or all of ``choices``
-    in order when ``rng`` is None.
+    in order when ``rng`` is None. With ``rng``, a share ``mirror`` of the suffixes is reflected
+    along the counters by ``mirrors`` (:mod:`parl.training.mirror`).
     ``points``: read that many points of each cloud (all by default): a random subset with
     ``rng`` and ``jitter``, else the first ones (those the encoder reads).
     """
@@ -285,6 +289,13 @@ def make_batch(
         step_mask[b, :m] = True
         state_mask[b, 0] = True
         state_mask[b, 1 : m + 1] = np.cumprod(feasible[b, :m]).astype(bool)
+    if rng is not None and mirror > 0:
+        if mirrors is None:
+            raise ValueError("mirror needs the Mirror of the schema")
+        flip = rng.random(B) < mirror
+        states[flip] = Mirror.clouds(states[flip])
+        actions[flip] = mirrors.tokens[actions[flip]]
+        labels[flip] = labels[flip][..., mirrors.actions]
     table = np.asarray(data.schema.token_table, np.int64)
     if rng is None:
         idx = np.broadcast_to(choices, (B, T + 1, len(choices)))
@@ -410,9 +421,15 @@ def withheld(collection: dict[str, Any]) -> list[str]:
     return list((collection.get("options") or {}).get("withhold") or [])
 
 
-def train(cfg: ObjectTrainConfig, resume: bool = False, stop_after: int | None = None) -> Path:
-    """Train ``cfg``; returns ``<run_dir>/last.pt``. ``resume`` continues from it; ``stop_after``
-    ends this run after so many epochs (the schedule still spans ``cfg.epochs``)."""
+def train(
+    cfg: ObjectTrainConfig,
+    resume: bool = False,
+    stop_after: int | None = None,
+    keep_model: bool = False,
+) -> Any:
+    """Train ``cfg``; returns ``<run_dir>/last.pt`` (the trained model with ``keep_model``).
+    ``resume`` continues from it; ``stop_after`` ends this run after so many epochs (the
+    schedule still spans ``cfg.epochs``)."""
     # --- setup: processes, threads, seeds
     world, rank = start_process(cfg)
     run_dir = cfg.run_dir
@@ -428,6 +445,7 @@ def train(cfg: ObjectTrainConfig, resume: bool = False, stop_after: int | None =
     train_rows, val_rows = split(len(data), cfg.val_fraction, cfg.seed)
     choices = allowed_actions(data.schema, withheld(data.collection))
     neighbours = one_word_neighbours(np.asarray(data.schema.token_table, np.int64), choices)
+    mirrors = Mirror.of(data.schema)
     data_info = {
         "path": str(cfg.dataset),
         "hash": dataset_hash(cfg.dataset),
@@ -473,7 +491,7 @@ def train(cfg: ObjectTrainConfig, resume: bool = False, stop_after: int | None =
         b = make_batch(
             data, rows, rng, cfg.max_suffix, cfg.dense_actions, choices,
             cfg.dense_positives, mcfg.encoder_points, cfg.points_jitter,
-            cfg.near_misses, neighbours,
+            cfg.near_misses, neighbours, cfg.mirror, mirrors,
         )  # fmt: skip
         return to_tensors(b)
 
@@ -510,7 +528,7 @@ def train(cfg: ObjectTrainConfig, resume: bool = False, stop_after: int | None =
             )  # fmt: skip
         if world > 1:
             dist.barrier()
-    return last
+    return model if keep_model else last
 
 
 def load_object_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -527,12 +545,16 @@ def object_model_from_checkpoint(ckpt: dict[str, Any], where: str) -> tuple[Obje
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m parl.training.objects CONFIG [--resume]`` (what torchrun runs)."""
+    """``python -m parl.training.objects CONFIG [--resume] [--dataset=D] [--out-dir=O]
+    [--epochs=N] [--dump-params]`` (what torchrun runs); ``--dump-params`` writes each rank's
+    final parameters to ``<run dir>/params-rank<r>.pt``."""
+    from parl.training.loop import dump_parameters, worker_arguments
+
     args = sys.argv[1:] if argv is None else argv
-    paths = [a for a in args if not a.startswith("--")]
-    if len(paths) != 1:
-        raise SystemExit(main.__doc__)
-    train(ObjectTrainConfig.load(paths[0]), resume="--resume" in args)
+    cfg, options = worker_arguments(args, str(main.__doc__), ObjectTrainConfig)
+    model = train(cfg, resume="resume" in options, keep_model=True)
+    if "dump-params" in options:
+        dump_parameters(model, cfg.run_dir)
     if dist.is_initialized():
         dist.destroy_process_group()
 

@@ -20,7 +20,6 @@ true reachability maps, privileged information (``reach_weight = 0`` trains with
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from dataclasses import replace
@@ -319,21 +318,13 @@ def main(argv: list[str] | None = None) -> None:
     """``python -m parl.training.train CONFIG [--resume] [--dataset=D] [--out-dir=O]
     [--epochs=N] [--dump-params]`` (what torchrun runs); ``--dump-params`` writes each rank's
     final parameters to ``<run dir>/params-rank<r>.pt``."""
+    from parl.training.loop import dump_parameters, worker_arguments
+
     args = sys.argv[1:] if argv is None else argv
-    options = dict(a[2:].partition("=")[::2] for a in args if a.startswith("--"))
-    paths = [a for a in args if not a.startswith("--")]
-    if len(paths) != 1:
-        raise SystemExit(main.__doc__)
-    cfg = TrainConfig.load(paths[0])
-    if options.get("dataset"):
-        cfg = replace(cfg, dataset=options["dataset"])
-    if options.get("out-dir"):
-        cfg = replace(cfg, out_dir=options["out-dir"])
-    if options.get("epochs"):
-        cfg = replace(cfg, epochs=int(options["epochs"]))
+    cfg, options = worker_arguments(args, str(main.__doc__), TrainConfig)
     model, last = train_model(cfg, resume="resume" in options)
     if "dump-params" in options:
-        torch.save(model.state_dict(), last.parent / f"params-rank{os.environ.get('RANK', '0')}.pt")
+        dump_parameters(model, last.parent)
     if dist.is_initialized():
         dist.destroy_process_group()
 
