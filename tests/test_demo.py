@@ -70,3 +70,23 @@ def test_demo_runs_each_setting_and_reads_it_from_the_bundle(
     red_key = {"setting": "all-objects", "options": {"withhold": ["red key"]}}
     manifest = {**bundle.manifest, "data": {"collection": red_key}}
     assert demo_setting(babyai_bundle, replace(bundle, manifest=manifest)) == "all-objects-red-key"
+
+
+def test_the_kitchen_demo_outlines_what_each_action_acts_on(tmp_path: Path) -> None:
+    """``parl demo --model kitchen/sink --learned-policy``: a Sink test task planned by the shipped
+    model and executed by its learned selector; every planning frame outlines the selected body."""
+    import imageio.v3 as iio
+
+    lines: list[str] = []
+    res = CliRunner().invoke(
+        app,
+        ["demo", "--model", "kitchen/sink", "--learned-policy", "--out", str(tmp_path / "k.gif")],
+    )
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    assert lines[0].startswith("sink-new-environment test task (seed 3000000)")
+    assert any(line.strip().startswith("executed (pick") for line in lines)
+    frames = iio.imread(tmp_path / "k.gif", index=None)
+    first = frames[0][..., :3].astype(int)
+    magenta = (first[..., 0] > 230) & (first[..., 1] < 40) & (first[..., 2] > 230)
+    assert magenta.sum() > 40  # the outline of the object the first pick acts on

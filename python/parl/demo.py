@@ -1,4 +1,8 @@
-"""``parl demo``: plan a BabyAI test scene with a shipped model and record the episode.
+"""``parl demo``: plan a test scene with a shipped model and record the episode.
+
+A kitchen model (``kitchen/sink``, ``kitchen/all-objects``) runs one Table 2 test task in the
+PyBullet kitchen (:func:`run_kitchen_demo`): each frame shows the current plan and outlines the
+object or location its first action acts on. A BabyAI model:
 
 Generates a test task of the model's setting (Key-Door by default: its goal needs at least 5
 abstract actions), plans with the Rust planner at the search settings the bundle stores,
@@ -53,7 +57,7 @@ def demo_setting(model: str | Path, bundle: Bundle) -> str:
 def run_demo(
     model: str | Path | None = None,
     out: str | Path = "parl-demo.gif",
-    seed: int = TEST_SEED,
+    seed: int | None = None,
     setting: str | None = None,
     tile_size: int = 24,
     echo=print,
@@ -78,7 +82,10 @@ def run_demo(
     model = DEFAULT_MODEL if model is None else model
     path = resolve_bundle(model)
     bundle = load_bundle(path)
+    if bundle.manifest.get("domain") == "kitchen":
+        return run_kitchen_demo(model, out, seed, setting, echo, learned=policy is not None)
     check_bundle(bundle)
+    seed = TEST_SEED if seed is None else seed
     column = eval_setting(setting or demo_setting(model, bundle))
     planner = parl.load(path)
     source = BundleSource(planner, replace(planner.settings, **overrides))
@@ -113,6 +120,57 @@ def run_demo(
     return episode, gif
 
 
+#: The Table 2 column a shipped kitchen model demos on by default.
+KITCHEN_COLUMNS = {"kitchen/sink": "sink-new-environment"}
+
+
+def run_kitchen_demo(
+    model: str | Path,
+    out: str | Path = "parl-demo.gif",
+    seed: int | None = None,
+    column: str | None = None,
+    echo=print,
+    learned: bool = False,
+) -> tuple[Any, Path]:
+    """One closed-loop episode of a kitchen ``model`` on a test task of ``column`` (a Sink
+    task by default), executed by the model's learned selector when ``learned`` (else the
+    oracle's grounding), written as a GIF; returns the episode and the GIF's path."""
+    import parl
+    from parl.eval.frames import write_gif
+    from parl.eval.kitchen import (
+        TEST_SEED as KITCHEN_TEST_SEED,
+    )
+    from parl.eval.kitchen import (
+        column as kitchen_column,
+    )
+    from parl.eval.kitchen import (
+        learned_selector,
+        planner_proposer,
+        run_episode,
+    )
+    from parl.policies.selector_bundle import load_selector
+
+    col = kitchen_column(column or KITCHEN_COLUMNS.get(str(model), "sink-new-environment"))
+    seed = KITCHEN_TEST_SEED if seed is None else seed
+    select = learned_selector(load_selector(model)) if learned else None
+    env = col.make_env()
+    frames: list[Any] = []
+    try:
+        episode = run_episode(env, planner_proposer(parl.load(model)), seed, frames, select)
+    finally:
+        env.close()
+    echo(f"{col.name} test task (seed {seed}): {episode.mission!r}")
+    for i, step in enumerate(episode.steps, 1):
+        done = f" (as {step.executed})" if step.executed and step.executed != step.action else ""
+        verdict = "ok" if step.feasible else f"failed: {step.reason}"
+        echo(f"plan {i} ({step.score:.3f}, {step.plan_ms:.0f} ms): {' '.join(step.plan)}")
+        echo(f"  executed {step.action}{done}: {verdict}")
+    echo(f"{episode.outcome} after {len(episode.steps)} actions")
+    gif = write_gif(frames, out, fps=1.0, hold=2)
+    echo(f"wrote {gif} ({len(frames)} frames)")
+    return episode, gif
+
+
 def demo_command(
     out: Annotated[Path, typer.Option(help="the GIF to write")] = Path("parl-demo.gif"),
     model: Annotated[
@@ -121,13 +179,17 @@ def demo_command(
             "--model",
             "--bundle",
             help="a shipped model (babyai/key-door, babyai/all-objects, babyai/two-corridors,"
-            " babyai/all-objects-red-key) or a BabyAI bundle directory",
+            " babyai/all-objects-red-key, kitchen/sink, kitchen/all-objects) or a bundle"
+            " directory",
         ),
     ] = "babyai/key-door",
     setting: Annotated[
-        str | None, typer.Option(help="the test setting (default: the model's own)")
+        str | None,
+        typer.Option(help="the test setting, or a kitchen's Table 2 column (default: the model's)"),
     ] = None,
-    seed: Annotated[int, typer.Option(help="the test task's seed")] = TEST_SEED,
+    seed: Annotated[
+        int | None, typer.Option(help="the test task's seed [default: the domain's first]")
+    ] = None,
     beam: Annotated[int | None, typer.Option(help="beam width (default: stored)")] = None,
     threshold: Annotated[
         float | None, typer.Option(help="accept threshold (default: stored)")
@@ -136,14 +198,15 @@ def demo_command(
         bool,
         typer.Option(
             "--learned-policy",
-            help="execute abstract actions with the model's shipped low-level policy",
+            help="execute abstract actions with the model's shipped low-level policy (a"
+            " kitchen model: its learned selector)",
         ),
     ] = False,
     policy: Annotated[
         Path | None, typer.Option(help="execute abstract actions with this policy bundle")
     ] = None,
 ) -> None:
-    """Plan a BabyAI test scene in closed loop, print the plans, write a GIF of the episode."""
+    """Plan a test scene in closed loop, print the plans, write a GIF of the episode."""
     overrides: dict[str, Any] = {}
     if beam is not None:
         overrides["beam_width"] = beam

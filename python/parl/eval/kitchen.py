@@ -128,14 +128,15 @@ def run_episode(
         t0 = time.perf_counter()
         actions, score = propose(obs, info["mission"], exclude)
         ms = 1000 * (time.perf_counter() - t0)
+        first = actions[0] if actions else None
+        slot = None if select is None or first is None else select(obs, first)
         if frames is not None:
             plan = " ".join(str(a) for a in actions) if actions else "no plan"
-            frames.append(_picture(env, info["mission"], f"plan ({score:.2f}): {plan}"))
-        if not actions:
+            shown = slot if slot is not None or first is None else env.world.slot_of(first)
+            frames.append(_picture(env, info["mission"], f"plan ({score:.2f}): {plan}", shown))
+        if first is None:
             ep.outcome = "no plan"
             return ep
-        first = actions[0]
-        slot = None if select is None else select(obs, first)
         obs, reward, done, truncated, info = env.step_selected(SCHEMA.action_index[first], slot)
         ep.steps.append(
             KitchenStep(str(first), bool(info["feasible"]), [str(a) for a in actions],
@@ -152,10 +153,11 @@ def run_episode(
             return ep
 
 
-def _picture(env, mission: str, line: str) -> np.ndarray:
+def _picture(env, mission: str, line: str, slot: int | None = None) -> np.ndarray:
+    """The scene with the acted-on ``slot`` outlined, captioned with the mission and ``line``."""
     from parl.eval.frames import captioned
 
-    return captioned(env.picture(480, 360), [mission, line])
+    return captioned(env.picture(480, 360, slot), [mission, line])
 
 
 def planner_proposer(planner, **settings: Any) -> Proposer:

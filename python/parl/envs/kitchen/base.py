@@ -25,13 +25,14 @@ import numpy as np
 from gymnasium import spaces
 
 from parl.actions import AbstractAction
-from parl.envs.kitchen.cameras import Camera, Image, default_cameras, render
+from parl.envs.kitchen.cameras import Camera, Image, body_ids, default_cameras, render
 from parl.envs.kitchen.observation import (
     NUM_SLOTS,
     OBS_SHAPE,
     CameraConfig,
     Observation,
     observe,
+    slot_bodies,
 )
 from parl.envs.kitchen.scene import Scene, SceneOptions, sample_scene
 from parl.envs.kitchen.world import SCHEMA, KitchenWorld, Outcome
@@ -41,6 +42,7 @@ MAX_STEPS = 5
 MAX_TRIES = 200
 BOUND = 5.0  # |coordinate| bound of the observation space (the kitchen spans about 2 m)
 PREPOSITION = {"sink": "in", "cabinet": "in"}
+OUTLINE = (255, 0, 255)  # the colour that marks the acted-on body in pictures
 
 
 def describe(action: AbstractAction) -> str:
@@ -165,13 +167,24 @@ class KitchenEnv(gym.Env):
         self.world.close()
 
     # ----- helpers ---------------------------------------------------------------------------
-    def picture(self, width: int = 640, height: int = 480) -> np.ndarray:
-        """An RGB picture of the scene (uint8 [height, width, 3]) from the front."""
+    def picture(self, width: int = 640, height: int = 480, slot: int | None = None) -> np.ndarray:
+        """An RGB picture of the scene (uint8 [height, width, 3]) from the front; with ``slot``,
+        the body of that observation slot is outlined (the object or location acted on)."""
         lay = self.world.layout
         assert lay is not None
         cam = Camera("picture", (0.0, -lay.depth - 1.3, lay.height + 1.3),
                      (0.0, -lay.depth / 2, lay.height + 0.15), 55.0)  # fmt: skip
-        return render(self.world.client, cam, width, height).rgb
+        img = render(self.world.client, cam, width, height)
+        rgb = img.rgb.copy()
+        body = slot_bodies(self.world)[slot] if slot is not None else -1
+        rows, cols = np.nonzero(body_ids(img.seg) == body) if body >= 0 else ((), ())
+        if len(rows):
+            r0, r1 = max(rows.min() - 3, 0), min(rows.max() + 3, height - 1)
+            c0, c1 = max(cols.min() - 3, 0), min(cols.max() + 3, width - 1)
+            for t in range(2):  # a 2-pixel magenta frame
+                rgb[[r0 + t, r1 - t], c0 : c1 + 1] = OUTLINE
+                rgb[r0 : r1 + 1, [c0 + t, c1 - t]] = OUTLINE
+        return rgb
 
     def camera_images(self) -> dict[str, Image]:
         """The six cameras' current RGB-D + segmentation images (the observation's source)."""

@@ -281,6 +281,15 @@ class KitchenWorld:
             return AbstractAction.of("place", f"{s.colour} {s.category}", LOCATIONS[slot])
         return None
 
+    def slot_of(self, action: AbstractAction) -> int | None:
+        """The observation slot the oracle grounds ``action`` in (the named object for a pick,
+        the named location for a place); None when the object is absent."""
+        try:
+            i, loc = self.resolve(action)
+        except InputError:
+            return None
+        return len(LOCATIONS) + i if action.verb == "pick" else LOCATIONS.index(loc)
+
     def candidate_actions(self) -> list[AbstractAction]:
         """The actions naming objects in the scene (pick and place at every location)."""
         return [
