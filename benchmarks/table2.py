@@ -15,7 +15,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from parl.eval.kitchen import COLUMNS
+from parl.eval.kitchen import COLUMNS, record_summary
 from parl.eval.report import read_setting
 
 #: (label, results directory, the paper's figure): ours with the oracle selector (the env grounds
@@ -44,12 +44,18 @@ def _read(path: Path) -> dict[str, Any] | None:
     return read_setting(path) if path.exists() else None
 
 
+def _column(path: Path) -> dict[str, Any] | None:
+    """A column's record with its summary recomputed from the episodes."""
+    record = _read(path)
+    return None if record is None else {**record, "summary": record_summary(record)}
+
+
 def build(root: Path) -> dict[str, Any]:
     rows = []
     for label, directory, paper_key in ROWS:
         cells = []
         for name, col in COLUMNS.items():
-            record = _read(root / directory / f"{name}.json.xz")
+            record = _column(root / directory / f"{name}.json.xz")
             s = record["summary"] if record else None
             cells.append(
                 {
@@ -62,6 +68,8 @@ def build(root: Path) -> dict[str, Any]:
                     if record
                     else None,
                     "plan_ms_median": s.get("plan_ms_median") if s else None,
+                    "infeasible_share": s.get("infeasible_share") if s else None,
+                    "regrounded_share": s.get("regrounded_share") if s else None,
                 }
             )
         rows.append({"label": label, "cells": cells})
@@ -107,7 +115,17 @@ def markdown(table: dict[str, Any]) -> str:
                     f" (paper {c['paper']:.2f})"
                 )
         out.append(f"| {row['label']} | " + " | ".join(cells) + " |")
-    out += ["", SUPERVISION, "", "## Feasibility F1 (kitchen rows; executed actions, k .. k+5)", ""]
+    out += ["", SUPERVISION, "", "Executed steps: the share infeasible / the share a learned"]
+    out += ["selector ran on another object or location than the plan named:", ""]
+    out += ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for row in table["rows"]:
+        shares = [
+            "–" if c["infeasible_share"] is None
+            else f"{c['infeasible_share']:.3f} / {c['regrounded_share'] or 0.0:.3f}"
+            for c in row["cells"]
+        ]  # fmt: skip
+        out.append(f"| {row['label']} | " + " | ".join(shares) + " |")
+    out += ["", "## Feasibility F1 (kitchen rows; executed actions, k .. k+5)", ""]
     out += ["| Setting | Generalisation | Train | Test | k | k+1 | k+2 | k+3 | k+4 | k+5 |"]
     out += ["|---|---|---|---|---|---|---|---|---|---|"]
     for r in table["f1"]:

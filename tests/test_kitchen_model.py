@@ -18,12 +18,10 @@ from parl.training.config import ObjectTrainConfig, load_recipe
 from parl.training.data import allowed_actions
 from parl.training.objects import (
     ObjectRollout,
-    draw_near_misses,
     load_kitchen,
     load_object_checkpoint,
     make_batch,
     object_model_from_checkpoint,
-    one_word_neighbours,
     to_tensors,
     train,
     withheld,
@@ -123,66 +121,6 @@ def test_export_matches_torch_and_the_rust_planner_plans(trained, tmp_path):
     assert plan.stats["evaluations"] > 0
     if plan.found:
         assert str(plan.actions[-1]) == info["goal"]
-
-
-def test_near_misses_are_one_word_from_a_feasible_action(dataset):
-    """The hard negatives: each drawn near miss differs from one of its state's feasible actions
-    in exactly one word, and far fewer of them are feasible than of the drawn positives."""
-    data = load_kitchen(dataset)
-    choices = allowed_actions(data.schema, withheld(data.collection))
-    table = np.asarray(data.schema.token_table, np.int64)
-    nb = one_word_neighbours(table, choices)
-    assert set(nb[nb >= 0].tolist()) <= set(choices.tolist())
-    allowed = np.zeros(table.shape[0], bool)
-    allowed[choices] = True
-    pos = (data.labels[:200] & allowed)[None]  # [1, 200 states, A]
-    fallback = np.full((1, 200, 16), -7)
-    near = draw_near_misses(np.random.default_rng(0), pos, nb, fallback)[0]
-    checked = 0
-    for state, drawn in zip(pos[0], near, strict=True):
-        if not state.any():
-            assert (drawn == -7).all()  # no feasible action: the fallback is kept
-            continue
-        feasible_rows = table[state]
-        for a in drawn:
-            assert ((feasible_rows != table[a]).sum(-1) == 1).any()
-            checked += 1
-    assert checked > 1000
-    assert pos[0][np.arange(200)[:, None], near.clip(0)][near >= 0].mean() < 0.3
-    rng = np.random.default_rng(1)
-    b = make_batch(data, np.arange(40), rng, 6, 32, choices, 0.25, 32, True, 0.5, nb)
-    assert (
-        b.dense_labels[:, :, 8:24][b.state_mask].mean()
-        < b.dense_labels[:, :, :8][b.state_mask].mean()
-    )
-    with pytest.raises(InputError, match="near_misses"):
-        ObjectTrainConfig.from_dict({"name": "x", "dataset": "d", "near_misses": 0.8})
-
-
-def test_the_mirror_swaps_left_and_right_only(dataset):
-    """Reflecting a suffix negates x, swaps the two counters' words in its actions, and moves
-    every label to the mirrored action; nothing else changes."""
-    from parl.training.mirror import LEFT, RIGHT, Mirror
-
-    data = load_kitchen(dataset)
-    m = Mirror.of(data.schema)
-    assert (m.actions[m.actions] == np.arange(len(m.actions))).all()  # an involution
-    for a, b in enumerate(m.actions):
-        words = set(data.schema.actions[a].args[1])
-        assert (a != b) == bool(words & {LEFT, RIGHT})
-    choices = allowed_actions(data.schema, withheld(data.collection))
-    rows = np.arange(8)
-    plain = make_batch(data, rows, np.random.default_rng(0), 6, 4, choices, 0.5, 32, False)
-    flipped = make_batch(
-        data, rows, np.random.default_rng(0), 6, 4, choices, 0.5, 32, False, mirror=1.0, mirrors=m
-    )
-    assert np.array_equal(flipped.states[..., 0], -plain.states[..., 0])
-    assert np.array_equal(flipped.states[..., 1:], plain.states[..., 1:])
-    assert np.array_equal(flipped.actions, m.tokens[plain.actions])
-    vocab = list(data.schema.vocabulary)
-    assert (flipped.actions == vocab.index(LEFT)).sum() == (
-        plain.actions == vocab.index(RIGHT)
-    ).sum()
 
 
 def test_the_model_does_not_depend_on_the_slot_order():

@@ -58,6 +58,25 @@ def test_targets_are_the_moved_object_and_the_named_location(dataset):
     assert location_agreement(data, samples) >= 0.95
 
 
+def test_the_mirror_swaps_left_and_right_only(dataset):
+    """The reflection the selector trains on: x negated, the two counters' words swapped in
+    the actions, every other word and action unchanged."""
+    from parl.training.mirror import LEFT, RIGHT, Mirror
+
+    data = load_kitchen(dataset)
+    m = Mirror.of(data.schema)
+    assert (m.actions[m.actions] == np.arange(len(m.actions))).all()  # an involution
+    assert (m.tokens[m.tokens] == np.arange(len(m.tokens))).all()
+    for a, b in enumerate(m.actions):
+        assert (a != b) == bool(set(data.schema.actions[a].args[1]) & {LEFT, RIGHT})
+    vocab = list(data.schema.vocabulary)
+    assert m.tokens[vocab.index(LEFT)] == vocab.index(RIGHT)
+    clouds = data.states[:4].astype(np.float32)
+    flipped = Mirror.clouds(clouds)
+    assert np.array_equal(flipped[..., 0], -clouds[..., 0])
+    assert np.array_equal(flipped[..., 1:], clouds[..., 1:])
+
+
 def test_a_tiny_selector_fits_the_tiny_dataset(dataset, trained):
     cfg, last = trained
     data = load_kitchen(dataset)

@@ -55,14 +55,19 @@ def test_torchrun_trains_the_object_model(tmp_path):
 
     data = tmp_path / "data"
     config = KitchenCollectConfig(
-        "sink", 4, seed=7, shard_size=2, camera={"width": 64, "height": 48}
-    )
+        "all-objects",
+        6,
+        seed=3,
+        shard_size=3,
+        camera={"width": 64, "height": 48},
+        options={"withhold": ["red bowl"]},
+    )  # fmt: skip  (the scenes test_kitchen_model trains on)
     collect(data, config, workers=1, progress=False)
     out = tmp_path / "run"
     recipe = tmp_path / "tiny-objects.toml"
     recipe.write_text(
         'architecture = "objects"\nname = "tiny-objects"\nepochs = 2\nbatch_size = 8\n'
-        "val_fraction = 0.2\ndense_actions = 8\nnear_misses = 0.25\nthreads = 1\n"
+        "val_fraction = 0.2\ndense_actions = 8\nthreads = 1\n"
         "progress = false\n[model]\ndim = 32\nheads = 2\nencoder_points = 32\n"
         "point_widths = [16, 32]\nencoder_layers = 1\ntransition_layers = 1\n"
         "feasibility_layers = 1\n"

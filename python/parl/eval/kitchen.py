@@ -94,6 +94,11 @@ class KitchenEpisode:
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
 
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> KitchenEpisode:
+        steps = [KitchenStep(**s) for s in data.get("steps", [])]
+        return cls(**{**data, "steps": steps})
+
 
 #: A policy of the loop: (observation, goal sentence, actions to exclude) -> the plan's actions
 #: (first executed), its score, and how long it took in ms.
@@ -205,6 +210,12 @@ def summarise(episodes: list[KitchenEpisode], paper: float | None = None) -> dic
         "infeasible_share": (
             sum(not s.feasible for s in executed) / len(executed) if executed else None
         ),
+        # a learned selector's steps that acted on another object or location than named
+        "regrounded_share": (
+            sum(bool(s.executed) and s.executed != s.action for s in executed) / len(executed)
+            if executed
+            else None
+        ),
         "plan_ms_median": float(np.median(ms)) if ms else None,
         "plan_ms_p90": float(np.percentile(ms, 90)) if ms else None,
     }
@@ -302,6 +313,12 @@ def evaluate_column(
     record["search"] = planner.settings.as_dict()
     record["supervision"] = planner.bundle.manifest.get("supervision")
     return record
+
+
+def record_summary(record: dict[str, Any]) -> dict[str, Any]:
+    """A results file's summary recomputed from its episodes (files of earlier versions too)."""
+    episodes = [KitchenEpisode.from_json(e) for e in record["episodes"]]
+    return summarise(episodes, record["summary"].get("paper"))
 
 
 def write_record(record: dict[str, Any], out: Path, label: str = "") -> str:

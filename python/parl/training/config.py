@@ -139,24 +139,13 @@ class ObjectTrainConfig(RunConfig):
     model: ObjectModelConfig = field(default_factory=ObjectModelConfig)  # architecture ([model])
     max_scenes: int = 0  # train on the dataset's first N scenes only (0 = all)
     dense_positives: float = 0.5  # share of the extra actions drawn among the feasible ones
-    near_misses: float = 0.0  # share drawn one word away from a feasible one (hard negatives)
-    mirror: float = 0.0  # share of suffixes reflected along the counters (left/right swapped)
     points_jitter: bool = True  # read a random subset of each cloud's points while training
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        shares = {
-            "dense_positives": self.dense_positives,
-            "near_misses": self.near_misses,
-            "mirror": self.mirror,
-        }
-        for name, share in shares.items():
-            if not 0.0 <= share <= 1.0:
-                raise InputError(f"{name} must be a share in [0, 1], got {share}")
-        if self.dense_positives + self.near_misses > 1.0:
+        if not 0.0 <= self.dense_positives <= 1.0:
             raise InputError(
-                f"dense_positives + near_misses must be at most 1, got"
-                f" {self.dense_positives} + {self.near_misses}"
+                f"dense_positives must be a share in [0, 1], got {self.dense_positives}"
             )
 
 

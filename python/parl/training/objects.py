@@ -39,7 +39,6 @@ from parl.training.config import ObjectTrainConfig
 from parl.training.data import allowed_actions, check_vocabulary, dataset_hash, discover, split
 from parl.training.loop import optimiser, restore_run, save_run, start_process, train_epoch
 from parl.training.losses import combine, f1, focal_loss, to_tensors
-from parl.training.mirror import Mirror
 
 ARCHITECTURE = "objects"
 
@@ -204,19 +203,6 @@ class KitchenBatch:
     dense_labels: np.ndarray
 
 
-def one_word_neighbours(table: np.ndarray, choices: np.ndarray) -> np.ndarray:
-    """For every action, the actions of ``choices`` whose token rows differ from it in exactly
-    one position (``(pick red bowl sink)`` -> ``(pick red mug sink)``), padded with -1:
-    int64 [A, M]."""
-    differ = (table[:, None, :] != table[None, choices, :]).sum(-1) == 1
-    width = max(1, int(differ.sum(1).max()))
-    out = np.full((len(table), width), -1, np.int64)
-    for a, row in enumerate(differ):
-        found = choices[row]
-        out[a, : len(found)] = found
-    return out
-
-
 def _draw_feasible(
     rng: np.random.Generator, pos: np.ndarray, n: int, fallback: np.ndarray
 ) -> np.ndarray:
@@ -224,19 +210,6 @@ def _draw_feasible(
     (the argmax of random keys over the positives); ``fallback`` [B, T + 1, n] where none is."""
     keys = rng.random((*pos.shape[:2], n, pos.shape[2])) * pos[:, :, None]
     return np.where(pos.any(-1, keepdims=True), keys.argmax(-1), fallback)
-
-
-def draw_near_misses(
-    rng: np.random.Generator, pos: np.ndarray, neighbours: np.ndarray, fallback: np.ndarray
-) -> np.ndarray:
-    """Per state of ``pos`` (bool [B, T + 1, A]), ``fallback.shape[-1]`` actions one word away
-    from a feasible one (:func:`one_word_neighbours`); ``fallback`` where there is none."""
-    base = _draw_feasible(rng, pos, fallback.shape[-1], fallback)
-    options = neighbours[base]  # [B, T + 1, n, M]
-    count = (options >= 0).sum(-1)
-    k = (rng.random(count.shape) * count).astype(np.int64)
-    drawn = np.take_along_axis(options, k[..., None], -1)[..., 0]
-    return np.where(count > 0, drawn, fallback)
 
 
 def make_batch(
@@ -249,18 +222,11 @@ def make_batch(
     positives: float = 0.5,
     points: int | None = None,
     jitter: bool = True,
-    near_misses: float = 0.0,
-    neighbours: np.ndarray | None = None,
-    mirror: float = 0.0,
-    mirrors: Mirror | None = None,
 ) -> KitchenBatch:
     """A suffix of each trajectory in ``rows`` (random with ``rng``, else from its start).
 
     ``dense`` actions per state are drawn among ``choices`` (with ``rng``; a share ``positives``
-    of them among the feasible ones, a share ``near_misses`` one word away from a feasible one
-    by ``neighbours`` (:func:`one_word_neighbours`), the rest uniformly), or all of ``choices``
-    in order when ``rng`` is None. With ``rng``, a share ``mirror`` of the suffixes is reflected
-    along the counters by ``mirrors`` (:mod:`parl.training.mirror`).
+    of them among the feasible ones), or all of ``choices`` in order when ``rng`` is None.
     ``points``: read that many points of each cloud (all by default): a random subset with
     ``rng`` and ``jitter``, else the first ones (those the encoder reads).
     """
@@ -289,30 +255,16 @@ def make_batch(
         step_mask[b, :m] = True
         state_mask[b, 0] = True
         state_mask[b, 1 : m + 1] = np.cumprod(feasible[b, :m]).astype(bool)
-    if rng is not None and mirror > 0:
-        if mirrors is None:
-            raise ValueError("mirror needs the Mirror of the schema")
-        flip = rng.random(B) < mirror
-        states[flip] = Mirror.clouds(states[flip])
-        actions[flip] = mirrors.tokens[actions[flip]]
-        labels[flip] = labels[flip][..., mirrors.actions]
     table = np.asarray(data.schema.token_table, np.int64)
     if rng is None:
         idx = np.broadcast_to(choices, (B, T + 1, len(choices)))
     else:
         idx = choices[rng.integers(0, len(choices), size=(B, T + 1, dense))]
         n_pos = int(round(dense * positives))
-        n_near = min(dense - n_pos, int(round(dense * near_misses)))
-        allowed = np.zeros(labels.shape[2], bool)
-        allowed[choices] = True
-        pos = labels & allowed
         if n_pos:
-            idx[:, :, :n_pos] = _draw_feasible(rng, pos, n_pos, idx[:, :, :n_pos])
-        if n_near:
-            if neighbours is None:
-                raise ValueError("near_misses needs the neighbours table")
-            near = slice(n_pos, n_pos + n_near)
-            idx[:, :, near] = draw_near_misses(rng, pos, neighbours, idx[:, :, near])
+            allowed = np.zeros(labels.shape[2], bool)
+            allowed[choices] = True
+            idx[:, :, :n_pos] = _draw_feasible(rng, labels & allowed, n_pos, idx[:, :, :n_pos])
     dense_labels = np.take_along_axis(labels, idx, axis=2)
     return KitchenBatch(
         states, masks, actions, feasible, step_mask, state_mask, table[idx], dense_labels
@@ -444,8 +396,6 @@ def train(
         data = concat_kitchen([data, *extra])
     train_rows, val_rows = split(len(data), cfg.val_fraction, cfg.seed)
     choices = allowed_actions(data.schema, withheld(data.collection))
-    neighbours = one_word_neighbours(np.asarray(data.schema.token_table, np.int64), choices)
-    mirrors = Mirror.of(data.schema)
     data_info = {
         "path": str(cfg.dataset),
         "hash": dataset_hash(cfg.dataset),
@@ -491,7 +441,6 @@ def train(
         b = make_batch(
             data, rows, rng, cfg.max_suffix, cfg.dense_actions, choices,
             cfg.dense_positives, mcfg.encoder_points, cfg.points_jitter,
-            cfg.near_misses, neighbours, cfg.mirror, mirrors,
         )  # fmt: skip
         return to_tensors(b)
 
