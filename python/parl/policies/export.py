@@ -8,7 +8,6 @@ manifest records what the policy reads and emits, its training, its supervision 
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Any
@@ -16,6 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from parl.bundle import write_json
 from parl.errors import BundleError
 from parl.policies.bc import load_checkpoint, policy_from_checkpoint
 
@@ -95,18 +95,20 @@ def export_policy(
         "actions": list(PRIMITIVE_ACTIONS) if ckpt["kind"] != "high-level" else None,
         "supervision": SUPERVISION[ckpt["kind"]]
         + (["b"] if _queries_simulator(ckpt["config"]) else []),
-        "training": {
-            "config": ckpt["config"],
-            "data": ckpt["data"],
-            "epochs": ckpt["epoch"],
-            "seconds": round(float(ckpt["train_seconds"]), 1),
-            "history": ckpt["history"],
-        },
+        "training": training_summary(ckpt),
         "parity_max_abs": parity,
         **(extra or {}),
     }
-    path = out / MANIFEST
-    tmp_manifest = out / f".{MANIFEST}.tmp"
-    tmp_manifest.write_text(json.dumps(manifest, indent=1) + "\n")
-    os.replace(tmp_manifest, path)
-    return path
+    return write_json(out / MANIFEST, manifest, indent=1)
+
+
+def training_summary(ckpt: dict[str, Any]) -> dict[str, Any]:
+    """What a policy manifest records of its training run (config, data, epochs, seconds,
+    history)."""
+    return {
+        "config": ckpt["config"],
+        "data": ckpt["data"],
+        "epochs": ckpt["epoch"],
+        "seconds": round(float(ckpt["train_seconds"]), 1),
+        "history": ckpt["history"],
+    }

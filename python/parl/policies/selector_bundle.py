@@ -31,6 +31,8 @@ def export_selector(checkpoint: str | Path, out_dir: str | Path) -> Path:
     import torch
 
     from parl.actions import ActionSchema
+    from parl.bundle import write_json
+    from parl.policies.export import training_summary
     from parl.policies.selector import load_selector_checkpoint, selector_from_checkpoint
     from parl.training.objects_export import held_out_scenes
 
@@ -71,20 +73,10 @@ def export_selector(checkpoint: str | Path, out_dir: str | Path) -> Path:
             "targets read off the demonstrations' clouds: the object a step moved, and the"
             " location its cloud ended nearest"
         ),
-        "training": {
-            "config": ckpt["config"],
-            "data": ckpt["data"],
-            "epochs": ckpt["epoch"],
-            "seconds": round(float(ckpt["train_seconds"]), 1),
-            "history": ckpt["history"],
-        },
+        "training": training_summary(ckpt),
         "parity_max_abs": parity,
     }
-    path = out / MANIFEST
-    tmp_manifest = out / f".{MANIFEST}.tmp"
-    tmp_manifest.write_text(json.dumps(manifest, indent=1) + "\n")
-    os.replace(tmp_manifest, path)
-    return path
+    return write_json(out / MANIFEST, manifest, indent=1)
 
 
 @dataclass(frozen=True)
