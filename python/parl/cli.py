@@ -81,6 +81,9 @@ def bundle_command(
     parity = b.manifest.get("parity", {}).get("max_abs_diff")
     if parity:
         print(f"  export parity (max |onnx - torch|): {json.dumps(parity)}")
+    for low, manifest in (("policy", "policy.json"), ("selector", "selector.json")):
+        if (b.path / low / manifest).is_file():
+            print(f"  low level: {low}/ ({low} bundle, {manifest})")
 
 
 def _assignments(items: list[str]) -> dict[str, object]:
