@@ -47,22 +47,28 @@ def tiny_config(dataset: Path, out: Path, model: dict | None = None, **changes) 
 
 def test_configs_load():
     """Every model recipe loads (as its architecture's config) and round-trips; the policy and
-    baseline configs under ``policies/`` and ``baselines/`` and the kitchen's GC-BC load with
-    their own loaders."""
+    baseline configs under ``policies/`` and ``baselines/`` and the kitchen's GC-BC and selector
+    load with their own loaders."""
     from parl.baselines.a2c import A2CConfig
     from parl.baselines.gcbc import GCBCConfig
     from parl.policies.bc import BCConfig
+    from parl.policies.selector import SelectorConfig
     from parl.training.config import load_recipe
 
     paths = sorted((ROOT / "training").rglob("*.toml"))
     special = ("policies", "baselines")
-    models = [p for p in paths if p.parent.name not in special and p.stem != "gcbc"]
+    models = [
+        p for p in paths if p.parent.name not in special and p.stem not in ("gcbc", "selector")
+    ]
     assert len(models) >= 6
     for path in models:
         cfg = load_recipe(path)
         assert cfg.dataset and cfg.name, path
         assert type(cfg).from_dict(cfg.to_json()) == cfg, path  # what checkpoints record
     assert GCBCConfig.load(ROOT / "training/kitchen/gcbc.toml").max_scenes == 280
+    selector = SelectorConfig.load(ROOT / "training/kitchen/selector.toml")
+    assert selector.mirror == 0.5 and selector.model.dim == 64
+    assert SelectorConfig.from_dict(selector.to_json()) == selector  # what checkpoints record
     others = [p for p in paths if p.parent.name in special]
     assert len(others) >= 20
     for path in others:

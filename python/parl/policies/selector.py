@@ -77,8 +77,11 @@ class SelectorConfig:
         return Path(self.out_dir or f"runs/{self.name}")
 
     def to_json(self) -> dict[str, Any]:
+        """The config as :meth:`from_dict` reads it back (the model without its schema fields)."""
+        from parl.training.config import SCHEMA_FIELDS
+
         out = asdict(self)
-        out["model"] = self.model.to_json()
+        out["model"] = {k: v for k, v in self.model.to_json().items() if k not in SCHEMA_FIELDS}
         return out
 
     @classmethod
