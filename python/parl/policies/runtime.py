@@ -76,7 +76,6 @@ class OnnxPolicy:
 
 def load_policy(path: str | Path) -> OnnxPolicy:
     """The policy bundle at ``path`` (a directory with ``policy.json``)."""
-    import onnxruntime as ort
 
     from parl.policies.export import FORMAT, MANIFEST
 
@@ -93,6 +92,15 @@ def load_policy(path: str | Path) -> OnnxPolicy:
     graph = path / str(manifest.get("graph", ""))
     if graph.parent.resolve() != path.resolve() or not graph.is_file():
         raise BundleError(f"{path}: the policy graph must be a file inside the bundle")
+    session = single_thread_session(graph)
+    return OnnxPolicy(path, manifest, session)
+
+
+def single_thread_session(graph: Path) -> Any:
+    """An onnxruntime CPU session of ``graph`` on one thread (a low-level step is one small
+    call); a graph it cannot load is a :class:`BundleError`."""
+    import onnxruntime as ort
+
     options = ort.SessionOptions()
     options.intra_op_num_threads = 1
     options.inter_op_num_threads = 1
@@ -100,7 +108,7 @@ def load_policy(path: str | Path) -> OnnxPolicy:
         session = ort.InferenceSession(str(graph), options, providers=["CPUExecutionProvider"])
     except Exception as exc:  # noqa: BLE001 - onnxruntime raises several unrelated classes
         raise BundleError(f"{graph} is not a loadable ONNX graph: {exc}") from exc
-    return OnnxPolicy(path, manifest, session)
+    return session
 
 
 def resolve_policy(policy: str | Path) -> Path:

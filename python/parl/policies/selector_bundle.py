@@ -115,10 +115,10 @@ class OnnxSelector:
 def load_selector(path: str | Path) -> OnnxSelector:
     """A selector bundle directory, or a kitchen model (directory or shipped name) holding one in
     ``selector/``."""
-    import onnxruntime as ort
 
     from parl.actions import ActionSchema
     from parl.models.shipped import resolve_bundle
+    from parl.policies.runtime import single_thread_session
 
     root = resolve_bundle(path)
     if (root / "selector" / MANIFEST).is_file():
@@ -141,11 +141,5 @@ def load_selector(path: str | Path) -> OnnxSelector:
     graph = root / GRAPH
     if graph.is_symlink() or not graph.is_file():
         raise BundleError(f"{root}: {GRAPH} is missing (or a link)")
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = 1
-    options.inter_op_num_threads = 1
-    try:
-        session = ort.InferenceSession(str(graph), options, providers=["CPUExecutionProvider"])
-    except Exception as exc:  # noqa: BLE001 - onnxruntime raises several unrelated classes
-        raise BundleError(f"{graph} is not a loadable ONNX graph: {exc}") from exc
+    session = single_thread_session(graph)
     return OnnxSelector(root, manifest, session, schema)
