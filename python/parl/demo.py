@@ -136,27 +136,18 @@ def run_kitchen_demo(
     task by default), executed by the model's learned selector when ``learned`` (else the
     oracle's grounding), written as a GIF; returns the episode and the GIF's path."""
     import parl
+    from parl.eval import kitchen
     from parl.eval.frames import write_gif
-    from parl.eval.kitchen import (
-        TEST_SEED as KITCHEN_TEST_SEED,
-    )
-    from parl.eval.kitchen import (
-        column as kitchen_column,
-    )
-    from parl.eval.kitchen import (
-        learned_selector,
-        planner_proposer,
-        run_episode,
-    )
     from parl.policies.selector_bundle import load_selector
 
-    col = kitchen_column(column or KITCHEN_COLUMNS.get(str(model), "sink-new-environment"))
-    seed = KITCHEN_TEST_SEED if seed is None else seed
-    select = learned_selector(load_selector(model)) if learned else None
+    col = kitchen.column(column or KITCHEN_COLUMNS.get(str(model), "sink-new-environment"))
+    seed = kitchen.TEST_SEED if seed is None else seed
+    select = kitchen.learned_selector(load_selector(model)) if learned else None
     env = col.make_env()
     frames: list[Any] = []
     try:
-        episode = run_episode(env, planner_proposer(parl.load(model)), seed, frames, select)
+        propose = kitchen.planner_proposer(parl.load(model))
+        episode = kitchen.run_episode(env, propose, seed, frames, select)
     finally:
         env.close()
     echo(f"{col.name} test task (seed {seed}): {episode.mission!r}")

@@ -156,16 +156,13 @@ def train_gcbc(cfg: GCBCConfig, resume: bool = False) -> Path:
 
     from parl.training.checkpoint import load_checkpoint, save_checkpoint
     from parl.training.losses import lr_factor
-    from parl.training.objects import concat_kitchen, load_kitchen
+    from parl.training.objects import load_kitchen_datasets
 
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     if not cfg.dataset:
         raise InputError("the GC-BC config names no dataset")
-    data = load_kitchen(cfg.dataset, scenes=cfg.max_scenes)
-    if cfg.extra_datasets:
-        extra = [load_kitchen(p, data.schema, scenes=cfg.max_scenes) for p in cfg.extra_datasets]
-        data = concat_kitchen([data, *extra])
+    data = load_kitchen_datasets(cfg.dataset, cfg.extra_datasets, cfg.max_scenes)
     samples = relabel(data)
     mcfg = replace(
         cfg.model,

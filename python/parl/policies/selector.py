@@ -137,13 +137,11 @@ class ObjectSelector(nn.Module):
         return logits.masked_fill(~mask, MASKED)
 
 
-def candidate_slots(pick: np.ndarray | torch.Tensor, num_slots: int = 11):
+def candidate_slots(pick: np.ndarray, num_slots: int = 11) -> np.ndarray:
     """The slots a verb can act on, bool ``[..., num_slots]``: a pick grasps an object (slots
     from :data:`NUM_LOCATIONS` on), a place puts the held object at a location (the first
     slots): the observation's layout, not a concept."""
-    lib = torch if isinstance(pick, torch.Tensor) else np
-    is_object = lib.arange(num_slots) >= NUM_LOCATIONS
-    return is_object == pick[..., None]
+    return (np.arange(num_slots) >= NUM_LOCATIONS) == np.asarray(pick)[..., None]
 
 
 def selection_targets(
@@ -277,23 +275,15 @@ def accuracy(model: ObjectSelector, data: Any, samples: SelectionSamples, rows: 
     return hits / max(1, len(rows))
 
 
-def _load_data(cfg: SelectorConfig):
-    from parl.training.objects import concat_kitchen, load_kitchen
-
-    data = load_kitchen(cfg.dataset, scenes=cfg.max_scenes)
-    if cfg.extra_datasets:
-        extra = [load_kitchen(p, data.schema, scenes=cfg.max_scenes) for p in cfg.extra_datasets]
-        data = concat_kitchen([data, *extra])
-    return data
-
-
 def train_selector(cfg: SelectorConfig, resume: bool = False) -> Path:
     """Train ``cfg``; returns ``<run_dir>/last.pt`` (written after every epoch, resumable)."""
     from parl.training.data import split
     from parl.training.loop import optimiser, restore_run, save_run, start_process, train_epoch
 
     world, rank = start_process(cfg)
-    data = _load_data(cfg)
+    from parl.training.objects import load_kitchen_datasets
+
+    data = load_kitchen_datasets(cfg.dataset, cfg.extra_datasets, cfg.max_scenes)
     samples = selection_samples(data)
     train_traj, val_traj = split(len(data), cfg.val_fraction, cfg.seed)
     is_val = np.isin(samples.trajectory, val_traj)

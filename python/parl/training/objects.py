@@ -167,6 +167,17 @@ def _scene_prefix(ds, scenes: int, shard_name) -> int:
     return int((index < scenes).sum()) if len(index) else 0
 
 
+def load_kitchen_datasets(
+    dataset: str | Path, extra: list[str] | tuple[str, ...] = (), scenes: int = 0, limit: int = 0
+) -> KitchenData:
+    """``dataset`` and the ``extra`` datasets (read under its schema), each its first
+    ``scenes`` scenes (0 = all; ``limit`` trajectories of ``dataset``), as one KitchenData."""
+    data = load_kitchen(dataset, limit=limit, scenes=scenes)
+    if extra:
+        data = concat_kitchen([data, *(load_kitchen(p, data.schema, scenes=scenes) for p in extra)])
+    return data
+
+
 def concat_kitchen(parts: list[KitchenData]) -> KitchenData:
     """One :class:`KitchenData` of several loaded under one schema, in order (the collection is
     the first's, with the others' under ``extra``)."""
@@ -389,11 +400,10 @@ def train(
 
     # --- data
     t0 = time.perf_counter()
-    data = load_kitchen(cfg.dataset, limit=cfg.max_trajectories, scenes=cfg.max_scenes)
+    data = load_kitchen_datasets(
+        cfg.dataset, cfg.extra_datasets, cfg.max_scenes, cfg.max_trajectories
+    )
     check_vocabulary(data.schema, cfg.vocabulary, cfg.dataset)
-    if cfg.extra_datasets:
-        extra = [load_kitchen(p, data.schema, scenes=cfg.max_scenes) for p in cfg.extra_datasets]
-        data = concat_kitchen([data, *extra])
     train_rows, val_rows = split(len(data), cfg.val_fraction, cfg.seed)
     choices = allowed_actions(data.schema, withheld(data.collection))
     data_info = {
