@@ -3,7 +3,10 @@
 Collects ``--scenes`` scenes of each setting in one process (the collector's own code path,
 :func:`parl.data.kitchen_demos.collect_scene`), timing every render + point-cloud conversion, and
 projects the time of the paper-size builds (3,920 All-Objects and 3,360 Sink scenes) for 1 and
-``--workers`` processes (the parallel speed-up is measured too when ``--workers`` > 1). Prints JSON.
+``--workers`` processes (the parallel speed-up is measured too when ``--workers`` > 1). With
+``--compare`` every scene is also collected without the render cache (each camera rendered afresh
+at every state, as before the cache), scene by scene in the same process, and the speed-up and
+whether both made the same data are reported. Prints JSON.
 
     nice -n 10 python benchmarks/kitchen_throughput.py --scenes 6 --width 320 --height 240
 """
@@ -16,16 +19,21 @@ import multiprocessing as mp
 import platform
 import time
 
+import numpy as np
+
 import parl.envs.kitchen.observation as observation
 from parl.data.kitchen_demos import KitchenCollectConfig, _worker_world, collect_scene
 
 PAPER_SCENES = {"all-objects": 3920, "sink": 3360}
 
 
-def run(setting: str, scenes: int, camera: dict, start: int = 0) -> dict:
-    """Collect ``scenes`` scenes; returns counts and seconds."""
+def run(setting: str, scenes: int, camera: dict, start: int = 0, cache: bool = True) -> dict:
+    """Collect ``scenes`` scenes; returns counts and seconds (and the trajectories)."""
     config = KitchenCollectConfig(setting, start + scenes, camera=camera).validated()
     world = _worker_world()
+    saved = world.render_cache
+    if not cache:
+        world.render_cache = None
     timed = {"n": 0, "s": 0.0}
     original = observation.observe
 
@@ -47,7 +55,9 @@ def run(setting: str, scenes: int, camera: dict, start: int = 0) -> dict:
     finally:
         observation.observe = original
         kitchen.observe = original
+        world.render_cache = saved
     return {
+        "trajectories_": trajs,
         "scenes": scenes,
         "trajectories": len(trajs),
         "stored_states": int(sum(len(t.states) for t in trajs)),
@@ -58,7 +68,42 @@ def run(setting: str, scenes: int, camera: dict, start: int = 0) -> dict:
 
 
 def _job(args: tuple[str, int, dict, int]) -> dict:
-    return run(*args)
+    out = run(*args)
+    out.pop("trajectories_")
+    return out
+
+
+def _same(a: list, b: list) -> bool:
+    """Whether two collections hold the same trajectories, array for array."""
+    keys = ("states", "object_mask", "labels")
+    pairs = zip(a, b, strict=True) if len(a) == len(b) else []
+    return len(a) == len(b) and all(
+        np.array_equal(getattr(x, k), getattr(y, k)) for x, y in pairs for k in keys
+    )
+
+
+def compare(setting: str, scenes: int, camera: dict) -> dict:
+    """States/s without and with the render cache, alternating scene by scene."""
+    before = {"rendered_states": 0, "total_s": 0.0}
+    after = {"rendered_states": 0, "total_s": 0.0}
+    same = True
+    for s in range(scenes):
+        a = run(setting, 1, camera, start=s, cache=False)
+        b = run(setting, 1, camera, start=s, cache=True)
+        same &= _same(a["trajectories_"], b["trajectories_"])
+        for acc, r in ((before, a), (after, b)):
+            acc["rendered_states"] += r["rendered_states"]
+            acc["total_s"] += r["total_s"]
+    for acc in (before, after):
+        acc["states_per_s"] = acc["rendered_states"] / acc["total_s"]
+        acc["s_per_scene"] = acc["total_s"] / scenes
+    return {
+        "scenes": scenes,
+        "without_cache": before,
+        "with_cache": after,
+        "speedup": after["states_per_s"] / before["states_per_s"],
+        "same_data": bool(same),
+    }
 
 
 def main() -> None:
@@ -68,12 +113,16 @@ def main() -> None:
     ap.add_argument("--height", type=int, default=240)
     ap.add_argument("--sampling", default="random")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--compare", action="store_true", help="also time it without the cache")
     args = ap.parse_args()
     camera = {"width": args.width, "height": args.height, "sampling": args.sampling}
     out: dict = {"machine": platform.processor() or platform.machine(), "camera": camera}
     hours_1 = 0.0
     for setting in PAPER_SCENES:
+        if args.compare:
+            out[f"{setting}-compare"] = compare(setting, args.scenes, camera)
         r = run(setting, args.scenes, camera)
+        r.pop("trajectories_")
         r["states_per_s"] = r["rendered_states"] / r["total_s"]
         r["render_convert_ms_per_state"] = 1000 * r["render_convert_s"] / r["rendered_states"]
         r["s_per_scene"] = r["total_s"] / r["scenes"]

@@ -3,6 +3,7 @@ plans with, it does not depend on the order of the slots, and bad kitchen input 
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -121,6 +122,39 @@ def test_export_matches_torch_and_the_rust_planner_plans(trained, tmp_path):
     assert plan.stats["evaluations"] > 0
     if plan.found:
         assert str(plan.actions[-1]) == info["goal"]
+
+
+def test_the_ranking_scores_a_state_against_its_labels():
+    """Top-k recall, top-1 and AUC of one state: a perfect, a reversed and a tied ranking."""
+    from parl.eval.ranking import state_scores
+
+    labels = np.array([False, True, False, True, False])
+    assert state_scores(np.array([0.1, 0.9, 0.2, 0.8, 0.0]), labels) == (1.0, 1.0, 1.0)
+    assert state_scores(np.array([0.9, 0.1, 0.8, 0.2, 0.7]), labels) == (0.0, 0.0, 0.0)
+    recall, top1, auc = state_scores(np.array([0.9, 0.8, 0.1, 0.1, 0.1]), labels)
+    assert (recall, top1) == (0.5, 0.0) and 0.0 < auc < 1.0
+    assert state_scores(np.zeros(5), np.zeros(5, bool)) is None
+
+
+def test_the_trained_bundle_ranks_the_feasible_actions_first(trained, dataset, tmp_path):
+    """`parl eval ranking` of the tiny model's bundle on its own scenes: the feasible actions rank
+    well above chance along the demonstrations (chance: top-k recall about 0.01, AUC 0.5)."""
+    from typer.testing import CliRunner
+
+    from parl.cli import app
+    from parl.training.export import export_checkpoint
+
+    _, last = trained
+    bundle = export_checkpoint(last, tmp_path / "bundle")
+    res = CliRunner().invoke(
+        app, ["eval", "ranking", str(bundle), str(dataset), "--limit", "20", "--no-progress",
+              "--out", str(tmp_path / "out"), "--name", "tiny"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    table = json.loads((tmp_path / "out" / "ranking-tiny.json").read_text())
+    first = table["offsets"][0]
+    assert first["states"] > 20 and first["top_k_recall"] > 0.1 and first["auc"] > 0.7, first
+    assert table["offsets"][1]["states"] > 0
 
 
 def test_the_model_does_not_depend_on_the_slot_order():

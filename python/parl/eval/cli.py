@@ -240,6 +240,40 @@ def f1_command(
         typer.echo(f"wrote {path}")
 
 
+@eval_app.command("ranking")
+def ranking_command(
+    bundle: Annotated[Path, typer.Argument(help="a kitchen bundle or a shipped model's name")],
+    dataset: Annotated[Path, typer.Argument(help="a kitchen dataset (or one shard file)")],
+    name: Annotated[str, typer.Option(help="the row's name (and file ranking-NAME.json)")] = "",
+    limit: Annotated[int | None, typer.Option(help="at most N demonstrations")] = 100,
+    max_offset: Annotated[int, typer.Option(help="offsets 0 .. N along the demonstrations")] = 3,
+    out: Annotated[
+        Path | None, typer.Option(help="directory to write ranking-NAME.json to")
+    ] = None,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """How well the model orders all actions: top-k recall, top-1 and AUC against the labels."""
+    from parl.eval.ranking import bundle_ranking
+
+    label = name or dataset.name
+    table = bundle_ranking(
+        str(bundle), str(dataset), name=label, limit=limit, max_offset=max_offset,
+        progress=progress,
+    )  # fmt: skip
+    typer.echo("| offset | states | top-k recall | top-1 | AUC |\n|---|---|---|---|---|")
+    for row in [*table["offsets"], {"offset": "all", **table["all"]}]:
+        cells = [
+            "-" if row[k] is None else f"{row[k]:.3f}" for k in ("top_k_recall", "top_1", "auc")
+        ]
+        typer.echo(f"| {row['offset']} | {row['states']} | " + " | ".join(cells) + " |")
+    if out is not None:
+        from parl.eval.report import _write
+
+        out.mkdir(parents=True, exist_ok=True)
+        path = _write(out / f"ranking-{label}.json", json.dumps(table, indent=1))
+        typer.echo(f"wrote {path}")
+
+
 @eval_app.command("report")
 def report_command(
     out: Annotated[Path, typer.Argument(help="results directory")] = RESULTS,

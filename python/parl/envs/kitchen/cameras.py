@@ -70,24 +70,6 @@ def default_cameras(layout: KitchenLayout) -> list[Camera]:
     return cams
 
 
-def body_states(client: int) -> list[tuple[tuple, np.ndarray]]:
-    """Per body of ``client``: its state (id, base pose, joint positions) and the 8 corners of its
-    bounding box (over all links), homogeneous ``[8, 4]``."""
-    out = []
-    for i in range(p.getNumBodies(physicsClientId=client)):
-        body = p.getBodyUniqueId(i, physicsClientId=client)
-        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=client)
-        joints = p.getNumJoints(body, physicsClientId=client)
-        angles = tuple(p.getJointState(body, j, physicsClientId=client)[0] for j in range(joints))
-        boxes = [p.getAABB(body, j, physicsClientId=client) for j in range(-1, joints)]
-        lo = np.min([b[0] for b in boxes], axis=0)
-        hi = np.max([b[1] for b in boxes], axis=0)
-        corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                            for z in (lo[2], hi[2])])  # fmt: skip
-        out.append(((body, pos, orn, angles), corners))
-    return out
-
-
 def in_view(clip: np.ndarray, corners: np.ndarray) -> bool:
     """Whether a box (its corners ``[8, 4]``) may show in the view of the clip matrix ``clip``
     (projection times view): false only when all corners lie beyond one clip plane."""
@@ -95,48 +77,6 @@ def in_view(clip: np.ndarray, corners: np.ndarray) -> bool:
     w = c[:, 3:]
     outside = np.concatenate([c[:, :3] > w, c[:, :3] < -w], axis=1)  # [8, 6] per plane
     return not outside.all(axis=0).any()
-
-
-class RenderCache:
-    """Renders of one scene, by camera, image size and the state of the bodies in that camera's
-    view. Without shadows an image depends only on the bodies inside the view frustum, so a
-    camera whose bodies did not move since an earlier render reuses its image (a trajectory
-    changes one place at a time, and every trajectory of a scene starts from the same snapshot).
-    The box test is conservative: a body that might show counts, so a reused image equals a fresh
-    render. The world clears the cache whenever it builds a scene."""
-
-    def __init__(self) -> None:
-        self.images: dict[tuple, Image] = {}
-        self.clips: dict[tuple, np.ndarray] = {}
-        self.hits = self.misses = 0
-
-    def clear(self) -> None:
-        self.images.clear()
-        self.clips.clear()
-
-    def _clip(self, cam: Camera, width: int, height: int) -> np.ndarray:
-        key = (cam, width, height)
-        if key not in self.clips:
-            view, proj = cam.matrices(width, height)
-            v = np.asarray(view, np.float64).reshape(4, 4).T
-            self.clips[key] = np.asarray(proj, np.float64).reshape(4, 4).T @ v
-        return self.clips[key]
-
-    def render(self, client: int, cams: list[Camera], width: int, height: int) -> list[Image]:
-        bodies = body_states(client)
-        out = []
-        for cam in cams:
-            clip = self._clip(cam, width, height)
-            seen = tuple(state for state, corners in bodies if in_view(clip, corners))
-            key = (cam, width, height, seen)
-            img = self.images.get(key)
-            if img is None:
-                self.misses += 1
-                img = self.images[key] = render(client, cam, width, height)
-            else:
-                self.hits += 1
-            out.append(img)
-        return out
 
 
 def render(client: int, cam: Camera, width: int, height: int) -> Image:

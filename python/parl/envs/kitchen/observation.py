@@ -105,7 +105,7 @@ def observe(
     cams = default_cameras(world.layout)
     cache = getattr(world, "render_cache", None)
     if cache is not None:
-        images = cache.render(world.client, cams, config.width, config.height)
+        images = cache.render(world, cams, config.width, config.height)
     else:
         images = [render(world.client, cam, config.width, config.height) for cam in cams]
     # pixel indices of each slot, camera by camera; only the sampled pixels are back-projected

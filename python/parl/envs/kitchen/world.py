@@ -32,11 +32,11 @@ import numpy as np
 import pybullet as p
 
 from parl.actions import AbstractAction
-from parl.envs.kitchen.cameras import RenderCache
 from parl.envs.kitchen.geometry import create_body, yaw_quat
 from parl.envs.kitchen.gripper import PARK, PREGRASP, create_gripper
 from parl.envs.kitchen.layout import LOCATIONS, KitchenLayout, Region
 from parl.envs.kitchen.objects import MASS, Grasp, ObjectSpec
+from parl.envs.kitchen.render_cache import RenderCache
 from parl.errors import InputError
 from parl.language.domains import kitchen_schema
 
@@ -85,6 +85,8 @@ class KitchenWorld:
         """The scene's camera images by state (cleared by :meth:`build`; None: render always)."""
 
     def close(self) -> None:
+        if self.render_cache is not None:
+            self.render_cache.close()
         if self.client >= 0:
             p.disconnect(self.client)
             self.client = -1
