@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -105,6 +106,10 @@ def test_cli_stores_search_settings_that_the_planner_then_uses(stored_bundle) ->
     planner = parl.load(stored_bundle)
     assert planner.settings.beam_width == 5 and planner.settings.dedupe is False
     assert planner.settings.horizon == 4  # the other stored settings are kept
+    mode = (stored_bundle / "manifest.json").stat().st_mode & 0o777
+    umask = os.umask(0)
+    os.umask(umask)
+    assert mode == 0o666 & ~umask, oct(mode)  # as readable as any file written here
     bad = CliRunner().invoke(app, ["bundle", str(stored_bundle), "--store-search", "horizon=-2"])
     assert bad.exit_code == 2 and "error: " in bad.output and "Traceback" not in bad.output
     assert parl.load(stored_bundle).settings.horizon == 4  # nothing written on a refusal

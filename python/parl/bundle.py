@@ -140,8 +140,12 @@ def update_manifest(directory: str | Path, **entries: Any) -> Path:
 
 def write_json(path: Path, data: dict[str, Any], indent: int | None = 2) -> Path:
     """Write ``data`` to ``path`` as JSON atomically (a temporary file, then a rename); indented
-    unless ``indent`` is None (compact, for files of many records)."""
+    unless ``indent`` is None (compact, for files of many records). The file is readable by all,
+    as a file written the usual way (a temporary file alone would be private to its owner)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".json")
+    umask = os.umask(0)
+    os.umask(umask)
+    os.fchmod(fd, 0o666 & ~umask)
     with os.fdopen(fd, "w") as f:
         json.dump(data, f, indent=indent, separators=None if indent else (",", ":"))
         f.write("\n")
