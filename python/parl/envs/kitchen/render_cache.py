@@ -6,8 +6,9 @@ size, one render of the fixtures (static for the scene) and one render of each o
 it has taken; a state costs a render only for an object at a pose not seen before, in the cameras
 whose view its bounding box reaches. Layers are rendered in a second, render-only PyBullet client
 that holds visual copies of the scene's bodies (an object layer shows its object alone), so the
-world's own state is never touched; their segmentation ids are mapped back to the world's body ids. Objects win depth ties against the
-fixtures they rest on, as they do in a render of the whole scene.
+world's own state is never touched; their segmentation ids are mapped back to the world's body
+ids. Objects win depth ties against the fixtures they rest on, as they do in a render of the
+whole scene.
 
 A trajectory changes one object at a time and every trajectory of a scene starts from the same
 snapshot, so most layers are reused. The world clears the cache whenever it builds a scene.
