@@ -124,6 +124,20 @@ def test_export_matches_torch_and_the_rust_planner_plans(trained, tmp_path):
         assert str(plan.actions[-1]) == info["goal"]
 
 
+def test_a_recipe_for_a_gpu_is_refused_clearly_without_one(dataset, tmp_path):
+    """device = "cuda" where torch sees no GPU, and an unknown device, are InputErrors that say
+    so (the paper-size recipe is such a recipe)."""
+    base = {"name": "g", "dataset": str(dataset), "out_dir": str(tmp_path), "epochs": 1,
+            "threads": 1, "progress": False, "model": TINY}  # fmt: skip
+    with pytest.raises(InputError, match="device must be 'cpu' or 'cuda'"):
+        ObjectTrainConfig.from_dict({**base, "device": "tpu"})
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    with pytest.raises(InputError, match="torch sees no GPU"):
+        train(ObjectTrainConfig.from_dict({**base, "device": "cuda"}))
+    assert load_recipe("training/kitchen/paper-size-gpu.toml").device == "cuda"
+
+
 def test_the_ranking_scores_a_state_against_its_labels():
     """Top-k recall, top-1 and AUC of one state: a perfect, a reversed and a tied ranking."""
     from parl.eval.ranking import state_scores

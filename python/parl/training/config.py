@@ -140,9 +140,12 @@ class ObjectTrainConfig(RunConfig):
     max_scenes: int = 0  # train on the dataset's first N scenes only (0 = all)
     dense_positives: float = 0.5  # share of the extra actions drawn among the feasible ones
     points_jitter: bool = True  # read a random subset of each cloud's points while training
+    device: str = "cpu"  # "cpu", or "cuda" (one GPU per process: cuda:LOCAL_RANK, NCCL DDP)
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.device not in ("cpu", "cuda"):
+            raise InputError(f"device must be 'cpu' or 'cuda', got {self.device!r}")
         if not 0.0 <= self.dense_positives <= 1.0:
             raise InputError(
                 f"dense_positives must be a share in [0, 1], got {self.dense_positives}"

@@ -98,9 +98,10 @@ def save_run(
 
 
 def start_process(cfg: Any) -> tuple[int, int]:
-    """This process's ``(world, rank)`` (torchrun's environment; gloo DDP when several), its
-    torch threads, seed and deterministic algorithms; refuses a recipe without a dataset; makes
-    the run directory."""
+    """This process's ``(world, rank)`` (torchrun's environment; gloo DDP when several, NCCL
+    for a ``device = "cuda"`` recipe), its torch threads, seed and deterministic algorithms;
+    refuses a recipe without a dataset, or one for a GPU where torch sees none; makes the run
+    directory."""
     import os
 
     import torch.distributed as dist
@@ -109,8 +110,15 @@ def start_process(cfg: Any) -> tuple[int, int]:
 
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
+    cuda = getattr(cfg, "device", "cpu") == "cuda"
+    if cuda:
+        if not torch.cuda.is_available():
+            raise InputError("the recipe asks for device 'cuda', but torch sees no GPU")
+        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+        # deterministic cuBLAS (torch.use_deterministic_algorithms needs it on a GPU)
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
     if world > 1 and not dist.is_initialized():
-        dist.init_process_group("gloo")
+        dist.init_process_group("nccl" if cuda else "gloo")
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     torch.use_deterministic_algorithms(True)

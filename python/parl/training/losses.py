@@ -46,6 +46,7 @@ def combine(out: dict[str, torch.Tensor], cfg: Any) -> torch.Tensor:
     return loss
 
 
-def to_tensors(batch: Any) -> dict[str, torch.Tensor]:
-    """A batch dataclass of numpy arrays as a dict of tensors (what the rollouts take)."""
-    return {k: torch.as_tensor(np.ascontiguousarray(v)) for k, v in vars(batch).items()}
+def to_tensors(batch: Any, device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:
+    """A batch dataclass of numpy arrays as a dict of tensors on ``device`` (what the rollouts
+    take)."""
+    return {k: torch.as_tensor(np.ascontiguousarray(v)).to(device) for k, v in vars(batch).items()}

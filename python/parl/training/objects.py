@@ -339,6 +339,7 @@ def feasibility_f1(
     points: int,
     horizon: int = 6,
     batch: int = 16,
+    device: str | torch.device = "cpu",
 ) -> dict[str, Any]:
     """F1 of the feasibility of every action in ``choices`` at every state that whole
     trajectories ``rows`` reach, the latent rolled from their first state only (``depth`` ``i``:
@@ -348,7 +349,8 @@ def feasibility_f1(
     latent = np.zeros(2)
     for lo in range(0, len(rows), batch):
         b = to_tensors(
-            make_batch(data, rows[lo : lo + batch], None, horizon, 0, choices, points=points)
+            make_batch(data, rows[lo : lo + batch], None, horizon, 0, choices, points=points),
+            device,
         )
         out = rollout(b)
         pred, y = out["dense_logits"] > 0, b["dense_labels"]
@@ -423,8 +425,13 @@ def train(
     # --- model, optimiser, schedule
     mcfg = model_config(cfg, data.schema, data)
     model = ObjectModel(mcfg)
+    device = torch.device("cuda", torch.cuda.current_device()) if cfg.device == "cuda" else "cpu"
+    model.to(device)
     rollout = ObjectRollout(model, cfg.focal_gamma)
-    net: nn.Module = nn.parallel.DistributedDataParallel(rollout) if world > 1 else rollout
+    net: nn.Module = rollout
+    if world > 1:
+        ids = [device.index] if cfg.device == "cuda" else None  # type: ignore[union-attr]
+        net = nn.parallel.DistributedDataParallel(rollout, device_ids=ids)
     opt, sched, steps_per_epoch = optimiser(model, cfg, len(train_rows), world)
 
     # --- resume
@@ -452,7 +459,7 @@ def train(
             data, rows, rng, cfg.max_suffix, cfg.dense_actions, choices,
             cfg.dense_positives, mcfg.encoder_points, cfg.points_jitter,
         )  # fmt: skip
-        return to_tensors(b)
+        return to_tensors(b, device)
 
     for epoch in range(start_epoch, end):
         loss, seconds = train_epoch(
@@ -461,7 +468,7 @@ def train(
         )  # fmt: skip
         elapsed += seconds
         model.eval()
-        val = feasibility_f1(model, data, val_rows, choices, mcfg.encoder_points)
+        val = feasibility_f1(model, data, val_rows, choices, mcfg.encoder_points, device=device)
         model.train()
         record = {
             "epoch": epoch + 1,
