@@ -10,7 +10,7 @@ with the label the environment gave. Column ``k+i`` pools every trajectory and s
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -108,6 +108,26 @@ def _chunk_counts(
             latents[alive] = model.transition(latents[alive], actions, *m)
 
 
+def chunks(
+    items: Iterable[Any], chunk: int, limit: int | None, desc: str, progress: bool
+) -> Iterator[list[Any]]:
+    """``items`` (at most ``limit``) in lists of ``chunk``, with a progress bar of items done;
+    the last list may be shorter (or empty)."""
+    bar = tqdm(total=limit, desc=desc, unit="traj", disable=not progress)
+    batch: list[Any] = []
+    for n, item in enumerate(items):
+        if limit is not None and n >= limit:
+            break
+        batch.append(item)
+        if len(batch) == chunk:
+            yield batch
+            bar.update(len(batch))
+            batch = []
+    yield batch
+    bar.update(len(batch))
+    bar.close()
+
+
 def feasibility_f1(
     model: LatentModel,
     trajectories: Iterable[Labelled],
@@ -121,21 +141,10 @@ def feasibility_f1(
 ) -> dict[str, Any]:
     """The F1 table over ``trajectories`` (at most ``limit``), offsets ``0..max_offset``."""
     counts = [Counts() for _ in range(max_offset + 1)]
-    batch: list[Labelled] = []
     n = 0
-    bar = tqdm(total=limit, desc=f"F1 {name}".strip(), unit="traj", disable=not progress)
-    for traj in trajectories:
-        if limit is not None and n >= limit:
-            break
-        batch.append(traj)
-        n += 1
-        if len(batch) == chunk:
-            _chunk_counts(model, batch, max_offset, threshold, counts)
-            bar.update(len(batch))
-            batch = []
-    _chunk_counts(model, batch, max_offset, threshold, counts)
-    bar.update(len(batch))
-    bar.close()
+    for batch in chunks(trajectories, chunk, limit, f"F1 {name}".strip(), progress):
+        _chunk_counts(model, batch, max_offset, threshold, counts)
+        n += len(batch)
     pooled = Counts()
     for c in counts:
         pooled += c

@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-from tqdm import tqdm
 
 from parl.errors import DatasetError
 
@@ -115,22 +114,13 @@ def action_ranking(
     progress: bool = False,
 ) -> dict[str, Any]:
     """The ranking measures over ``trajectories`` (at most ``limit``), offsets ``0..max_offset``."""
+    from parl.eval.f1 import chunks
+
     means = [_Means() for _ in range(max_offset + 1)]
-    batch: list[AllLabelled] = []
     n = 0
-    bar = tqdm(total=limit, desc=f"ranking {name}".strip(), unit="traj", disable=not progress)
-    for traj in trajectories:
-        if limit is not None and n >= limit:
-            break
-        batch.append(traj)
-        n += 1
-        if len(batch) == chunk:
-            _chunk(model, batch, max_offset, means)
-            bar.update(len(batch))
-            batch = []
-    _chunk(model, batch, max_offset, means)
-    bar.update(len(batch))
-    bar.close()
+    for batch in chunks(trajectories, chunk, limit, f"ranking {name}".strip(), progress):
+        _chunk(model, batch, max_offset, means)
+        n += len(batch)
     pooled = _Means([r for m in means for r in m.rows])
     return {
         "name": name,

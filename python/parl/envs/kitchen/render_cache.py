@@ -55,15 +55,10 @@ class RenderCache:
         self.stale = True
 
     def close(self) -> None:
+        """Disconnect the render client (the world's ``close`` calls it)."""
         if self.client >= 0:
             p.disconnect(self.client)
             self.client = -1
-
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:
-            pass
 
     def _copy_scene(self, world: Any) -> None:
         """Visual copies of the world's fixtures and objects in the render client (objects away)."""
