@@ -33,6 +33,16 @@ class Camera:
         proj = p.computeProjectionMatrixFOV(self.fov, width / height, NEAR, FAR)
         return view, proj
 
+    def clip(self, width: int, height: int) -> np.ndarray:
+        """The 4x4 clip matrix (projection times view) of world points."""
+        return clip_matrix(*self.matrices(width, height))
+
+
+def clip_matrix(view: list[float], proj: list[float]) -> np.ndarray:
+    """Projection times view, from PyBullet's column-major matrices."""
+    v = np.asarray(view, np.float64).reshape(4, 4).T
+    return np.asarray(proj, np.float64).reshape(4, 4).T @ v
+
 
 @dataclass(frozen=True)
 class Image:
@@ -94,8 +104,7 @@ def render(client: int, cam: Camera, width: int, height: int) -> Image:
     rgb = np.asarray(rgb, np.uint8).reshape(height, width, 4)[..., :3]
     depth = np.asarray(depth, np.float32).reshape(height, width)
     seg = np.asarray(seg, np.int32).reshape(height, width)
-    pv = np.asarray(proj, np.float64).reshape(4, 4).T @ np.asarray(view, np.float64).reshape(4, 4).T
-    return Image(rgb, depth, seg, np.linalg.inv(pv))
+    return Image(rgb, depth, seg, np.linalg.inv(clip_matrix(view, proj)))
 
 
 def backproject(img: Image, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

@@ -52,6 +52,7 @@ class RenderCache:
     def clear(self) -> None:
         """Forget the scene (its layers and copies); the next render rebuilds them."""
         self.layers.clear()
+        self.clips.clear()  # a new scene has new cameras
         self.stale = True
 
     def close(self) -> None:
@@ -82,9 +83,7 @@ class RenderCache:
     def _clip(self, cam: Camera, width: int, height: int) -> np.ndarray:
         key = (cam, width, height)
         if key not in self.clips:
-            view, proj = cam.matrices(width, height)
-            v = np.asarray(view, np.float64).reshape(4, 4).T
-            self.clips[key] = np.asarray(proj, np.float64).reshape(4, 4).T @ v
+            self.clips[key] = cam.clip(width, height)
         return self.clips[key]
 
     def _layer(self, key: tuple, cam: Camera, width: int, height: int, show: int | None) -> Image:
