@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from parl.cli import app
-from parl.eval.diagnose import CAUSES, classify, sequence_scores
+from parl.eval.diagnose import CAUSES, StepView, classify, depth_profile, sequence_scores
 
 runner = CliRunner()
 SEARCH_MISS, PREFERS_WRONG, UNDERRATES = CAUSES
@@ -36,6 +36,17 @@ def babyai_bundle(tmp_path_factory) -> Path:
 )
 def test_classify(chosen, accepted, chosen_len, true, true_len, cause) -> None:
     assert classify(chosen, accepted, chosen_len, true, true_len, threshold=0.9) == cause
+
+
+def test_depth_profile_pools_true_steps_by_depth() -> None:
+    def view(scores: list[float]) -> StepView:
+        return StepView(0, 0, False, [], 0.0, False, ["a"] * len(scores), scores, None)
+
+    rows = depth_profile([view([0.9, 0.2, 0.1]), view([0.7, 0.8]), view([])], threshold=0.5)
+    assert [r["depth"] for r in rows] == [0, 1, 2]
+    assert [r["steps"] for r in rows] == [2, 2, 1]
+    assert [r["mean"] for r in rows] == [0.8, 0.5, 0.1]
+    assert [r["below_threshold"] for r in rows] == [0.0, 0.5, 1.0]
 
 
 def test_sequence_scores_reproduce_the_planner_s_own_step_scores(babyai_bundle: Path) -> None:
@@ -74,3 +85,6 @@ def test_diagnose_cli_classifies_every_wrong_choice(tmp_path: Path, babyai_bundl
         assert len(r["true_scores"]) == len(r["true_plan"]) > 0
         assert all(0.0 <= s <= 1.0 for s in r["true_scores"])
     assert "| search miss |" in res.output
+    profile = result["true_plan_by_depth"]  # every true step counted once, at its depth
+    assert sum(r["steps"] for r in profile) == sum(len(r["true_scores"]) for r in rows)
+    assert "| True plan step at depth |" in res.output

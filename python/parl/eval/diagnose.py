@@ -14,6 +14,9 @@ not bring the goal one step closer is a wrong choice, of one of :data:`CAUSES`:
   well: the model misjudges a step of the true plan (the weakest step's index is recorded).
 
 The split tells where effort pays: search misses call for search, the other two for the model.
+The depth profile (:func:`depth_profile`) says where along the true plan the model's judgement
+fails: the feasibility it gives each true step by the step's depth (0: the root, on the real
+state; deeper: on latents rolled by the transition), over every replanning step.
 """
 
 from __future__ import annotations
@@ -77,6 +80,24 @@ def sequence_scores(
         scores.append(float(model.feasibility(latent, tokens, None)[0]))
         latent = model.transition(latent, tokens, None)
     return scores
+
+
+def depth_profile(views: Sequence[StepView], threshold: float) -> list[dict[str, float]]:
+    """Per depth along the true plans of ``views``: how many true steps lie there, their mean
+    feasibility and the share scored below ``threshold``."""
+    by_depth: dict[int, list[float]] = {}
+    for view in views:
+        for depth, score in enumerate(view.true_scores):
+            by_depth.setdefault(depth, []).append(score)
+    return [
+        {
+            "depth": depth,
+            "steps": len(scores),
+            "mean": round(float(np.mean(scores)), 3),
+            "below_threshold": round(float(np.mean(np.asarray(scores) < threshold)), 3),
+        }
+        for depth, scores in sorted(by_depth.items())
+    ]
 
 
 def diagnose(
@@ -174,12 +195,13 @@ def diagnose(
         "wrong_choices": sum(causes.values()),
         "causes": {c: causes.get(c, 0) for c in CAUSES},
         "underrated_weakest_step": dict(sorted(weakest.items())),
+        "true_plan_by_depth": depth_profile(views, settings.accept_threshold),
         "rows": [asdict(v) for v in views],
     }
 
 
 def diagnosis_markdown(result: dict[str, Any]) -> str:
-    """A short table of the causes."""
+    """A short table of the causes, then the true plans' feasibility by depth."""
     from parl.eval.intervals import interval_text, rate_text
 
     n = max(result["wrong_choices"], 1)
@@ -195,4 +217,14 @@ def diagnosis_markdown(result: dict[str, Any]) -> str:
     ]
     for cause, count in result["causes"].items():
         lines.append(f"| {cause} | {count} | {rate_text(count / n)} |")
+    lines += [
+        "",
+        "| True plan step at depth | Steps | Mean feasibility | Below threshold |",
+        "|---|---|---|---|",
+    ]
+    for row in result.get("true_plan_by_depth", []):
+        lines.append(
+            f"| {row['depth']} | {row['steps']} | {rate_text(row['mean'])}"
+            f" | {rate_text(row['below_threshold'])} |"
+        )
     return "\n".join(lines)
