@@ -25,9 +25,8 @@ from parl.eval.tasks import EVAL_SETTINGS
 
 SUPERVISION = (
     "Supervision: (a) segmented demonstrations and failure trajectories; (b) simulator-queried"
-    " labels (every action's outcome from visited states; for the low-level policy, the oracle"
-    " controller's next step at the states the policy visits, and done for actions the rules"
-    " find infeasible at the demonstrations' states); (c) privileged reachability"
+    " labels (every action's outcome from visited states; for the low-level policy, done for"
+    " actions the rules find infeasible at the demonstrations' states); (c) privileged reachability"
     " targets (ablation only); reward: the environment's sparse reward on training tasks (A2C)."
 )
 

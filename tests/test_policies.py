@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import json
 import time
 from collections import Counter
@@ -14,7 +13,7 @@ from minigrid.core.actions import Actions
 
 from parl.data.collect import CollectConfig, collect
 from parl.data.dataset import Dataset
-from parl.envs.babyai import SCHEMA, execute, make, shortest_plan
+from parl.envs.babyai import SCHEMA, make, shortest_plan
 from parl.envs.babyai.rules import action_codes, feasibility
 from parl.errors import BundleError, InputError
 from parl.eval.tasks import VALIDATION_SEED, eval_setting
@@ -101,6 +100,26 @@ def test_stop_samples_label_infeasible_actions_on_scene_objects_done(tiny_datase
         assert ((state[..., 0] == kind) & (state[..., 1] == colour)).any()  # on a scene object
     again = low_level_samples(tiny_dataset, stop_actions=2, seed=3)
     np.testing.assert_array_equal(again.tokens, s.tokens)  # deterministic by seed
+
+
+def test_stop_labels_also_at_drawn_states_inside_segments(tiny_dataset):
+    plain = low_level_samples(tiny_dataset)
+    start_only = low_level_samples(tiny_dataset, stop_actions=2, seed=3)
+    again = low_level_samples(tiny_dataset, stop_actions=2, seed=3, stop_states=1)
+    np.testing.assert_array_equal(again.tokens, start_only.tokens)  # 1 = the segment start only
+    s = low_level_samples(tiny_dataset, stop_actions=2, seed=3, stop_states=4)
+    assert int((s.targets != DONE).sum()) == int((plain.targets != DONE).sum())
+    codes = action_codes(SCHEMA)
+    index = {tuple(SCHEMA.tokens(a)): i for i, a in enumerate(SCHEMA.actions)}
+
+    def done_states(x):
+        return {x.observations[r].tobytes() for r in np.flatnonzero(x.targets == DONE)}
+
+    moved = done_states(s) - done_states(start_only)  # neither a segment start nor an end
+    assert moved
+    for r in np.flatnonzero(s.targets == DONE):
+        if s.observations[r].tobytes() in moved:
+            assert not feasibility(s.observations[r], codes)[index[tuple(s.tokens[r])]]
 
 
 def test_behaviour_cloning_fits_a_tiny_dataset(tiny_policy):
@@ -297,49 +316,23 @@ def test_bad_policy_input_is_refused_clearly(tiny_policy, grid_bundle, tmp_path)
         BCConfig.from_dict({"model": {"grid": [7, 7]}})
 
 
-def test_expert_action_is_the_controllers_next_step_then_done():
-    from parl.envs.babyai import snapshot
-    from parl.policies.dagger import expert_action
-
-    env = make("key-door", min_plan_length=3, max_plan_length=3)
-    env.reset(seed=11)
-    action = shortest_plan(env.unwrapped)[0]
-    before = snapshot(env.unwrapped)
-    trial = copy.deepcopy(env)
-    result = execute(trial, action)
-    for low in result.actions:  # along the controller's own segment, it names each next step
-        assert expert_action(env, action, before) == low
-        env.step(low)
-    assert expert_action(env, action, before) == DONE
-
-
-def test_dagger_rounds_add_oracle_labelled_states_and_resume(tiny_dataset, tmp_path):
+def test_stop_labels_are_declared_simulator_queried(tiny_dataset, tmp_path):
     cfg = BCConfig(
         name="d",
         dataset=str(tiny_dataset),
         out_dir=str(tmp_path / "d"),
         epochs=1,
-        dagger_rounds=2,
-        dagger_tasks=3,
-        max_policy_steps=8,
+        stop_actions=2,
+        stop_states=2,
         progress=False,
         max_trajectories=10,
         model=FiLMConfig(channels=8, hidden=16, dilations=(1, 2)),
     )
-    whole = load_checkpoint(train_policy(cfg))
-    rounds = [h for h in whole["history"] if "dagger_round" in h]
-    assert [h["dagger_round"] for h in rounds] == [1, 2]
-    assert all(h["dagger_samples"] > 0 and 0.0 <= h["agreement"] <= 1.0 for h in rounds)
-    assert len(whole["data"]["dagger"]) == 2
-    split_cfg = BCConfig(**{**cfg.__dict__, "out_dir": str(tmp_path / "s")})
-    train_policy(split_cfg, stop_after=2)  # the BC epoch and the first round
-    resumed = load_checkpoint(train_policy(split_cfg, resume=True))
-    for k, v in whole["model"].items():
-        torch.testing.assert_close(resumed["model"][k], v)
-    manifest = json.loads(export_policy(tmp_path / "d" / "last.pt", tmp_path / "b").read_text())
+    manifest = json.loads(export_policy(train_policy(cfg), tmp_path / "b").read_text())
     assert manifest["supervision"] == ["a", "b"]
-    with pytest.raises(InputError, match="low-level"):
-        BCConfig.from_dict({"kind": "high-level", "dagger_rounds": 1})
+    for bad in ({"kind": "high-level", "stop_actions": 1}, {"stop_states": 0}):
+        with pytest.raises(InputError, match="low-level|stop_states"):
+            BCConfig.from_dict(bad)
 
 
 def test_the_demo_runs_with_a_learned_policy(tmp_path):

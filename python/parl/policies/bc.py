@@ -39,7 +39,9 @@ SAMPLE_FIELDS = ("grid", "channel_sizes", "vocab_size", "max_tokens", "num_actio
 
 #: Sample builders by the config's ``kind``: ``builder(cfg) -> Samples``.
 SAMPLE_BUILDERS: dict[str, Callable[[BCConfig], Samples]] = {
-    "low-level": lambda c: low_level_samples(c.dataset, c.max_trajectories, c.stop_actions, c.seed),
+    "low-level": lambda c: low_level_samples(
+        c.dataset, c.max_trajectories, c.stop_actions, c.seed, c.stop_states
+    ),
     "end-to-end": lambda c: end_to_end_samples(c.dataset, c.max_trajectories),
     "high-level": lambda c: high_level_samples(c.dataset, c.max_trajectories),
 }
@@ -64,11 +66,8 @@ class BCConfig:
     weight_decay: float = 0.0  # Adam L2 weight decay
     warmup_epochs: float = 0.1  # linear warm-up length
     grad_clip: float = 1.0  # clip the gradient norm to this
-    dagger_rounds: int = 0  # low-level only: DAgger rounds after the BC epochs (0 = plain BC)
-    dagger_tasks: int = 300  # training tasks the policy is rolled out on per round
-    dagger_lr: float = 3e-4  # learning rate of each round's pass (cosine to 0 within it)
-    max_policy_steps: int = 64  # primitive steps per abstract action in a DAgger rollout
     stop_actions: int = 0  # low-level only: infeasible actions per segment start labelled done (b)
+    stop_states: int = 1  # segment states given those labels: the start, then drawn others
     threads: int = 1  # torch intra-op threads
     progress: bool = True  # show a tqdm progress bar
 
@@ -94,9 +93,13 @@ class BCConfig:
         unknown = sorted(set(data) - {f.name for f in fields(cls)})
         if unknown:
             raise InputError(f"unknown policy config keys: {', '.join(unknown)}")
-        for name in ("dagger_rounds", "stop_actions"):
+        for name in ("stop_actions", "stop_states"):
             if data.get(name, 0) and data.get("kind", "low-level") != "low-level":
                 raise InputError(f"{name} apply to the low-level policy only")
+        if not isinstance(data.get("stop_states", 1), int) or data.get("stop_states", 1) < 1:
+            raise InputError(
+                f"stop_states must be an integer of at least 1, got {data['stop_states']!r}"
+            )
         if data.get("kind", "low-level") not in SAMPLE_KINDS:
             raise InputError(f"kind must be one of {', '.join(SAMPLE_KINDS)}, got {data['kind']!r}")
         try:
@@ -247,34 +250,26 @@ def train(cfg: BCConfig, resume: bool = False, stop_after: int | None = None) ->
         sched.load_state_dict(ckpt["scheduler"])
         start, history = int(ckpt["epoch"]), list(ckpt["history"])
         elapsed = float(ckpt["train_seconds"])
-    passes = cfg.epochs + cfg.dagger_rounds  # BC epochs, then DAgger rounds
+    passes = cfg.epochs
     print(
         f"{cfg.name}: {len(train_rows)} train / {len(val_rows)} val samples"
         f" (loaded in {time.perf_counter() - t0:.1f} s),"
-        f" {sum(p.numel() for p in model.parameters())} parameters, passes {start}..{passes}"
-        f" ({cfg.epochs} BC epochs, {cfg.dagger_rounds} DAgger rounds)",
+        f" {sum(p.numel() for p in model.parameters())} parameters, epochs {start}..{passes}",
         file=sys.stderr,
     )
-    rounds = [_load_round(run_dir, r) for r in range(max(0, start - cfg.epochs))]
     end = passes if stop_after is None else min(passes, start + stop_after)
     for epoch in range(start, end):
         t_epoch = time.perf_counter()
-        extra: dict[str, Any] = {}
-        if epoch < cfg.epochs:
-            order = np.random.default_rng([cfg.seed, epoch]).permutation(train_rows)
-            loss = fit_epoch(model, opt, sched, samples, order, cfg, f"epoch {epoch + 1}/{passes}")
-        else:
-            loss, extra = _dagger_round(model, opt, samples, train_rows, rounds, cfg, epoch)
-            _save_round(run_dir, len(rounds) - 1, rounds[-1])
+        order = np.random.default_rng([cfg.seed, epoch]).permutation(train_rows)
+        loss = fit_epoch(model, opt, sched, samples, order, cfg, f"epoch {epoch + 1}/{passes}")
         elapsed += time.perf_counter() - t_epoch
         val = evaluate(model, samples, val_rows)
-        record = {"epoch": epoch + 1, "train_loss": loss, "seconds": elapsed, **val, **extra}
+        record = {"epoch": epoch + 1, "train_loss": loss, "seconds": elapsed, **val}
         history.append(record)
         kinds = " ".join(f"{k} {v:.4f}" for k, v in val["per_kind"].items())
-        on_policy = f" on-policy agreement {extra['agreement']:.4f}" if extra else ""
         print(
             f"epoch {epoch + 1}: train {record['train_loss']:.4f} val {val['val_loss']:.4f}"
-            f" accuracy {val['val_accuracy']:.4f} ({kinds}){on_policy} ({elapsed:.0f} s)",
+            f" accuracy {val['val_accuracy']:.4f} ({kinds}) ({elapsed:.0f} s)",
             file=sys.stderr,
         )
         save_checkpoint(
@@ -284,7 +279,7 @@ def train(cfg: BCConfig, resume: bool = False, stop_after: int | None = None) ->
                 "model_config": mcfg.to_json(),
                 "vocabulary": samples.vocabulary,
                 "config": cfg.to_json(),
-                "data": {**samples.info, "dagger": [r.info for r in rounds]},
+                "data": samples.info,
                 "epoch": epoch + 1,
                 "model": model.state_dict(),
                 "optimizer": opt.state_dict(),
@@ -294,73 +289,3 @@ def train(cfg: BCConfig, resume: bool = False, stop_after: int | None = None) ->
             },
         )
     return last
-
-
-def _dagger_round(
-    model: FiLMPolicy,
-    opt: torch.optim.Optimizer,
-    samples: Samples,
-    train_rows: np.ndarray,
-    rounds: list[Samples],
-    cfg: BCConfig,
-    epoch: int,
-) -> tuple[float, dict[str, Any]]:
-    """Roll the policy out, label its states with the oracle, and take one pass over the
-    demonstrations' training rows plus every round's samples so far."""
-    from parl.policies.dagger import DAGGER_SEED, concat_samples, dagger_samples
-
-    r = len(rounds)
-    collection = dict(samples.info.get("collection", {}))
-    options = dict(collection.get("options", {}))
-    setting = options.pop("setting", collection.get("setting"))
-    seeds = list(
-        range(DAGGER_SEED + r * cfg.dagger_tasks, DAGGER_SEED + (r + 1) * cfg.dagger_tasks)
-    )
-    fresh = dagger_samples(
-        model, setting, options, seeds, samples.kinds, cfg.max_policy_steps, cfg.progress
-    )
-    with torch.no_grad():
-        logits = model(torch.as_tensor(fresh.observations), torch.as_tensor(fresh.tokens))
-    agreement = float((logits.argmax(1).numpy() == fresh.targets).mean()) if len(fresh) else 1.0
-    rounds.append(fresh)
-    joined = concat_samples(samples.take(train_rows), rounds)
-    order = np.random.default_rng([cfg.seed, epoch]).permutation(len(joined))
-    for group in opt.param_groups:
-        group["lr"] = group["initial_lr"] = cfg.dagger_lr
-    steps = max(1, len(order) // cfg.batch_size)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, 1, steps))
-    desc = f"DAgger round {r + 1}/{cfg.dagger_rounds}"
-    loss = fit_epoch(model, opt, sched, joined, order, cfg, desc)
-    return loss, {"dagger_round": r + 1, "agreement": agreement, "dagger_samples": len(fresh)}
-
-
-def _save_round(run_dir: Path, r: int, part: Samples) -> None:
-    """Write one round's samples atomically (a resumed run reads them back)."""
-    tmp = run_dir / f".dagger-{r:02d}.npz.tmp"
-    with open(tmp, "wb") as f:
-        np.savez_compressed(
-            f,
-            observations=part.observations,
-            tokens=part.tokens,
-            targets=part.targets,
-            trajectory=part.trajectory,
-            kind=part.kind,
-        )
-    tmp.replace(run_dir / f"dagger-{r:02d}.npz")
-
-
-def _load_round(run_dir: Path, r: int) -> Samples:
-    from parl.envs.babyai import SCHEMA
-    from parl.policies.samples import PRIMITIVE_ACTIONS
-
-    path = run_dir / f"dagger-{r:02d}.npz"
-    if not path.is_file():
-        raise BundleError(f"{path} is missing: the run cannot resume its DAgger rounds")
-    with np.load(path) as z:
-        arrays = {k: z[k] for k in z.files}
-    return Samples(
-        **arrays,
-        kinds=sorted({a.verb for a in SCHEMA.actions}),
-        vocabulary=list(SCHEMA.vocabulary),
-        num_actions=len(PRIMITIVE_ACTIONS),
-    )

@@ -24,14 +24,14 @@ MANIFEST = "policy.json"
 GRAPH = "policy.onnx"
 PARITY_TOLERANCE = 1e-4
 
-#: Supervision of each sample kind (DESIGN.md, "Supervision"): all from the demonstrations; DAgger
-#: rounds add (b), the oracle controller queried at the states the policy visits.
+#: Supervision of each sample kind (DESIGN.md, "Supervision"): all from the demonstrations; stop
+#: labels (``stop_actions``) add (b), the rules queried for infeasible actions.
 SUPERVISION = {"low-level": ["a"], "end-to-end": ["a"], "high-level": ["a"]}
 
 
 def _queries_simulator(config: dict[str, Any]) -> bool:
-    """Whether a policy's training used (b) labels: DAgger rounds or stop samples."""
-    return bool(config.get("dagger_rounds") or config.get("stop_actions"))
+    """Whether a policy's training used (b) labels: stop samples."""
+    return bool(config.get("stop_actions"))
 
 
 def _inputs(cfg: dict[str, Any], n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

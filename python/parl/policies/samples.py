@@ -6,10 +6,11 @@ observation of its segment is labelled with the controller's primitive action, a
 segment ends in is labelled ``done`` (so the policy says itself when an abstract action is over;
 an action the controller could not even start, such as a pick-up of an absent object, is
 ``done`` at once). Supervision: (a), segmented demonstrations and failure trajectories; with
-``stop_actions > 0`` also (b): at each segment's first state that many actions on objects of
-the scene that the environment's rules (:func:`parl.envs.babyai.rules.feasibility`) find
-infeasible there are labelled ``done`` at once, so the policy gives up on an action it cannot
-carry out (a key behind a locked door) instead of wandering.
+``stop_actions > 0`` also (b): at each segment's first state (and at ``stop_states - 1`` more of
+its states, drawn) that many actions on objects of the scene that the environment's rules
+(:func:`parl.envs.babyai.rules.feasibility`) find infeasible there are labelled ``done`` at once,
+so the policy gives up on an action it cannot carry out (a key behind a locked door) instead of
+wandering, also once it has moved.
 
 Samples are split by trajectory (:func:`split_by_trajectory`), so validation states come from
 scenes the policy was not trained on.
@@ -89,11 +90,12 @@ def _infeasible_in_scene(state: np.ndarray, codes: np.ndarray) -> np.ndarray:
 
 
 def low_level_samples(
-    path: str | Path, limit: int = 0, stop_actions: int = 0, seed: int = 0
+    path: str | Path, limit: int = 0, stop_actions: int = 0, seed: int = 0, stop_states: int = 1
 ) -> Samples:
     """The low-level policy's samples of a BabyAI dataset (the first ``limit`` trajectories,
     0 = all); the condition tokens are the dataset's action token ids. ``stop_actions``
-    infeasible actions per segment start (drawn with ``seed``) are labelled ``done``."""
+    infeasible actions (drawn with ``seed``) are labelled ``done`` at each segment's start and
+    at ``stop_states - 1`` more of its states."""
     obs, tokens, targets, traj, kind = [], [], [], [], []
     rng = np.random.default_rng([seed, 11])
     with Dataset(path) as ds:
@@ -129,13 +131,20 @@ def low_level_samples(
                     traj.append(np.full(m + 1, base + j, np.int64))
                     kind.append(np.full(m + 1, verb_ids[i], np.int64))
                     if codes is not None:
-                        infeasible = _infeasible_in_scene(states[row], codes)
-                        if len(infeasible):
-                            pick = rng.choice(infeasible, min(stop_actions, len(infeasible)), False)
-                            obs.append(np.repeat(states[row][None], len(pick), 0))
-                            targets.append(np.full(len(pick), DONE, np.int64))
+                        starts = [states[row]]
+                        if stop_states > 1 and m > 1:
+                            more = rng.choice(m - 1, min(stop_states - 1, m - 1), False)
+                            starts += list(low_obs[a + 1 + np.sort(more)])
+                        for state in starts:
+                            infeasible = _infeasible_in_scene(state, codes)
+                            if not len(infeasible):
+                                continue
+                            n = min(stop_actions, len(infeasible))
+                            pick = rng.choice(infeasible, n, False)
+                            obs.append(np.repeat(state[None], n, 0))
+                            targets.append(np.full(n, DONE, np.int64))
                             tokens.append(table[pick])
-                            traj.append(np.full(len(pick), base + j, np.int64))
+                            traj.append(np.full(n, base + j, np.int64))
                             kind.append(table_verbs[pick])
         info = {"dataset": str(path), "trajectories": read, "collection": ds.config}
         vocabulary = list(schema.vocabulary)
