@@ -143,6 +143,30 @@ def test_failures_in_an_unchanged_state_stay_masked() -> None:
     assert [c[1] for c in source.calls[:3]] == [[], [bad], [bad, bad2]]
 
 
+def test_failures_stay_masked_when_the_executor_moved_before_failing() -> None:
+    from parl.envs.babyai import Execution, execute
+
+    env = make("key-door", **split_options("longer-steps", "test"))
+    env.reset(seed=SEED)
+    bad = absent_object(env)
+    bad2 = AbstractAction.of("open", ["grey", "door"])  # fails under this executor
+
+    def wanders_then_fails(env, action, record=False):
+        if action not in (bad, bad2):
+            return execute(env, action)
+        env.step(0)  # turns left: a new state, as a learned policy moves before it gives up
+        result = Execution(success=False, reason="the policy gave up (done before the action was)")
+        result.actions.append(0)
+        return result
+
+    source = Scripted([bad, bad2, bad])
+    episode = run_episode(env, SEED, source, executor=wanders_then_fails)
+    assert [c[1] for c in source.calls[:4]] == [[], [bad], [bad, bad2], [bad, bad2, bad]]
+    assert episode.trace[0].low_steps == 1 and not episode.trace[0].feasible
+    assert episode.success  # the oracle's first effect clears the masks, and it carries on
+    assert source.calls[4][1] == []
+
+
 def test_failure_kinds_are_recorded() -> None:
     env = make("key-door", **split_options("longer-steps", "test"))
     env.reset(seed=SEED)

@@ -2,10 +2,10 @@
 
 **Closed loop** (the default): at every replanning step the source plans from the current
 observation to the goal parsed from the mission; the oracle controller executes the plan's first
-action; replan. An action that just failed is masked at the root of the next search. An action
-that changed nothing (it failed before moving, or picked up what was already carried) is masked
-too, and the masks accumulate while the state stays the same: the deterministic search would
-otherwise propose the same action again.
+action; replan. An action that failed, or changed nothing (picked up what was already carried),
+is masked at the root of the next search, and the masks accumulate until an action takes effect:
+walking about does not make an infeasible action feasible (a learned policy moves before it gives
+up), and the deterministic search would otherwise propose the failed actions again in turn.
 
 **Open loop** (``replan=False``, the paper's "without replanning" ablation): the first plan is
 executed action after action with the oracle controller, no replanning and no masks; the episode
@@ -346,10 +346,10 @@ def episode_steps(
             episode.success = u.carrying is not None and u.carrying in u.instrs.desc.obj_set
             episode.end = "success" if episode.success else "mission failed"
             break
-        if np.array_equal(before, u.last_obs):
-            exclude.append(action)  # nothing changed: the earlier masks still hold
+        if result.success and not np.array_equal(before, u.last_obs):
+            exclude = []  # an effect: what failed before may be feasible now
         else:
-            exclude = [] if result.success else [action]
+            exclude.append(action)  # no effect: the earlier masks still hold
         if result.truncated or episode.steps >= u.max_steps:
             episode.end = "step limit"
             break
