@@ -66,7 +66,7 @@ class BCConfig:
     weight_decay: float = 0.0  # Adam L2 weight decay
     warmup_epochs: float = 0.1  # linear warm-up length
     grad_clip: float = 1.0  # clip the gradient norm to this
-    stop_actions: int = 0  # low-level only: infeasible actions per segment start labelled done (b)
+    stop_actions: int = 0  # low-level only: infeasible actions per labelled state marked done (b)
     stop_states: int = 1  # segment states given those labels: the start, then drawn others
     threads: int = 1  # torch intra-op threads
     progress: bool = True  # show a tqdm progress bar
@@ -250,18 +250,17 @@ def train(cfg: BCConfig, resume: bool = False, stop_after: int | None = None) ->
         sched.load_state_dict(ckpt["scheduler"])
         start, history = int(ckpt["epoch"]), list(ckpt["history"])
         elapsed = float(ckpt["train_seconds"])
-    passes = cfg.epochs
     print(
         f"{cfg.name}: {len(train_rows)} train / {len(val_rows)} val samples"
         f" (loaded in {time.perf_counter() - t0:.1f} s),"
-        f" {sum(p.numel() for p in model.parameters())} parameters, epochs {start}..{passes}",
+        f" {sum(p.numel() for p in model.parameters())} parameters, epochs {start}..{cfg.epochs}",
         file=sys.stderr,
     )
-    end = passes if stop_after is None else min(passes, start + stop_after)
+    end = cfg.epochs if stop_after is None else min(cfg.epochs, start + stop_after)
     for epoch in range(start, end):
         t_epoch = time.perf_counter()
         order = np.random.default_rng([cfg.seed, epoch]).permutation(train_rows)
-        loss = fit_epoch(model, opt, sched, samples, order, cfg, f"epoch {epoch + 1}/{passes}")
+        loss = fit_epoch(model, opt, sched, samples, order, cfg, f"epoch {epoch + 1}/{cfg.epochs}")
         elapsed += time.perf_counter() - t_epoch
         val = evaluate(model, samples, val_rows)
         record = {"epoch": epoch + 1, "train_loss": loss, "seconds": elapsed, **val}

@@ -131,11 +131,11 @@ def low_level_samples(
                     traj.append(np.full(m + 1, base + j, np.int64))
                     kind.append(np.full(m + 1, verb_ids[i], np.int64))
                     if codes is not None:
-                        starts = [states[row]]
+                        labelled = [states[row]]
                         if stop_states > 1 and m > 1:
                             more = rng.choice(m - 1, min(stop_states - 1, m - 1), False)
-                            starts += list(low_obs[a + 1 + np.sort(more)])
-                        for state in starts:
+                            labelled += list(low_obs[a + 1 + np.sort(more)])
+                        for state in labelled:
                             infeasible = _infeasible_in_scene(state, codes)
                             if not len(infeasible):
                                 continue
