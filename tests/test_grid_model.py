@@ -125,13 +125,51 @@ def test_flood_channels_follow_walls_and_doors():
         assert np.array_equal(out[i, 1], near)
 
 
+def test_the_weakest_link_flood_does_not_fade_along_a_long_open_path():
+    """Every walkable cell 0.9 passable: the product flood fades with the path's length, the
+    weakest-link flood reads 0.9 at every reachable cell and 0 beyond walls and shut doors."""
+    from parl.models.grid import Flood
+    from parl.training.labels import reachability
+
+    obs = observations("two-corridors", 3)
+    kind, state = obs[..., 0], obs[..., 2]
+    passable = (kind == 1) | ((kind == 4) & (state != 2)) | (kind == 10)
+    h = torch.as_tensor(np.stack([passable, kind == 10], axis=1), dtype=torch.float32)
+    out = {}
+    for weakest in (False, True):
+        flood = Flood(2, 40, weakest)
+        with torch.no_grad():  # passable cells sigmoid(logit(0.9)), the rest sigmoid(-50)
+            flood.gates.weight.copy_(
+                torch.diag(torch.tensor([50 + np.log(9), 100.0]))[..., None, None]
+            )
+            flood.gates.bias.copy_(torch.tensor([-50.0, -50.0]))
+            out[weakest] = flood(h).numpy()[:, 0]
+    for i in range(len(obs)):
+        reached, _ = reachability(obs[i])
+        far = reached & (kind[i] != 10)
+        assert np.allclose(out[True][i][far], 0.9, atol=1e-5)
+        assert out[True][i][~reached].max() < 1e-6
+        assert out[False][i][far].min() < 0.4  # 0.9 ** 10: the hall is long
+        assert np.all(out[False][i][far] <= out[True][i][far] + 1e-6)
+
+
 @pytest.mark.parametrize(
-    "keys,conjunctive,gate", [(True, False, False), (False, False, False), (False, True, True)]
+    "keys,conjunctive,gate,weakest",
+    [
+        (True, False, False, False),
+        (False, False, False, False),
+        (False, True, True, False),
+        (False, True, True, True),
+    ],
 )
-def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys, conjunctive, gate):
+def test_export_matches_torch_at_any_batch_and_plans(tmp_path, keys, conjunctive, gate, weakest):
     torch.manual_seed(0)
     cfg = replace(
-        CFG, feasibility_keys=keys, feasibility_conjunctive=conjunctive, feasibility_reach_gate=gate
+        CFG,
+        feasibility_keys=keys,
+        feasibility_conjunctive=conjunctive,
+        feasibility_reach_gate=gate,
+        flood_min=weakest,
     )
     model = GridModel(cfg).eval()
     with torch.no_grad():  # perturb so that no layer is near-identity

@@ -67,6 +67,7 @@ class GridModelConfig:
     word_dim: int = 32  # word embedding size
     mlp_hidden: int = 64  # hidden units of the feasibility MLP
     flood_steps: int = 40  # propagation steps of the reachability channel (0 = none)
+    flood_min: bool = False  # a path's reach is its weakest passability (product: decays)
     content_channels: int = 0  # latent channels that are the cell's own embedding (0 = none)
     content_transition: bool = False  # T rewrites only the content from content and reach
     flood_from_reach: bool = False  # T floods from the previous reach, not a learned start cell
@@ -88,6 +89,8 @@ class GridModelConfig:
             raise ValueError("flood_from_reach needs the flood (flood_steps > 0)")
         if self.agent_start and not self.flood_steps:
             raise ValueError("agent_start needs the flood (flood_steps > 0)")
+        if self.flood_min and not self.flood_steps:
+            raise ValueError("flood_min needs the flood (flood_steps > 0)")
         if self.feasibility_conjunctive and self.feasibility_keys:
             raise ValueError(
                 "feasibility_conjunctive matches the latent per word: it needs"
@@ -154,18 +157,24 @@ class Flood(nn.Module):
     propagation: a plain CNN needs a grid-sized receptive field and many examples to learn
     reachability through rooms and doors, and it is what feasibility turns on. A given ``start``
     ``[B, 1, H, W]`` replaces ``reach_0`` (the transition's ``flood_from_reach``).
+
+    With ``weakest`` the step is ``reach = max(reach, min(cross_max(reach), passable))``: a cell's
+    reach is the best path's weakest passability. The product decays along a path (0.95 per cell
+    leaves 0.5 after 13 cells), so far cells read as hardly reachable however open the way is.
     """
 
-    def __init__(self, channels: int, steps: int) -> None:
+    def __init__(self, channels: int, steps: int, weakest: bool = False) -> None:
         super().__init__()
-        self.steps = steps
+        self.steps, self.weakest = steps, weakest
         self.gates = nn.Conv2d(channels, 2, 1)  # reads ``channels`` features per cell
 
     def forward(self, h: torch.Tensor, start: torch.Tensor | None = None) -> torch.Tensor:
         gates = torch.sigmoid(self.gates(h))
         passable, reach = gates[:, :1], gates[:, 1:] if start is None else start
         for _ in range(self.steps):
-            reach = torch.maximum(reach, cross_max(reach) * passable)
+            step = cross_max(reach)
+            step = torch.minimum(step, passable) if self.weakest else step * passable
+            reach = torch.maximum(reach, step)
         return torch.cat([reach, cross_max(reach)], dim=1)
 
 
@@ -202,7 +211,7 @@ class GridEncoder(nn.Module):
         self.blocks = nn.Sequential(*(ResBlock(c, d) for d in cfg.encoder_dilations))
         self.out = nn.Conv2d(c, c, 1)
         gate_inputs = self.content or c
-        self.flood = Flood(gate_inputs, cfg.flood_steps) if cfg.flood_steps else None
+        self.flood = Flood(gate_inputs, cfg.flood_steps, cfg.flood_min) if cfg.flood_steps else None
         self.agent_start = cfg.agent_start
 
     def embed(self, idx: torch.Tensor) -> torch.Tensor:
@@ -270,7 +279,7 @@ class GridTransition(nn.Module):
         if self.content:
             self.flood = flood
         else:
-            self.flood = Flood(c, cfg.flood_steps) if cfg.flood_steps else None
+            self.flood = Flood(c, cfg.flood_steps, cfg.flood_min) if cfg.flood_steps else None
         self.from_reach = cfg.flood_from_reach
         self.codebook: torch.Tensor | None = None  # see :meth:`snap_content`
         self.margin = 0.0
