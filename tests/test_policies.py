@@ -158,7 +158,8 @@ def test_export_matches_torch(tiny_policy):
     model = policy_from_checkpoint(load_checkpoint(last))
     policy = load_policy(bundle)
     manifest = json.loads((bundle / "policy.json").read_text())
-    assert manifest["parity_max_abs"] <= 1e-4 and manifest["supervision"] == ["a"]
+    assert manifest["parity_max_abs"] <= 1e-4 * manifest["parity_logit_scale"]
+    assert manifest["supervision"] == ["a"]
     env = make("key-door")
     obs = []
     for seed in range(4):

@@ -22,6 +22,9 @@ from parl.policies.bc import load_checkpoint, policy_from_checkpoint
 FORMAT = "parl-policy/1"
 MANIFEST = "policy.json"
 GRAPH = "policy.onnx"
+#: Largest ONNX-torch difference of the logits, relative to their largest magnitude (at least 1):
+#: a fitted policy's logits on random inputs reach hundreds, where float32 rounding alone gives
+#: absolute differences above 1e-4.
 PARITY_TOLERANCE = 1e-4
 
 #: Supervision of each sample kind (DESIGN.md, "Supervision"): all from the demonstrations; stop
@@ -78,9 +81,13 @@ def export_policy(
     session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
     got = session.run(["logits"], {"observation": obs, "tokens": tokens})[0]
     parity = float(np.abs(got - want).max())
-    if parity > PARITY_TOLERANCE:
+    scale = max(1.0, float(np.abs(want).max()))
+    if parity > PARITY_TOLERANCE * scale:
         tmp.unlink()
-        raise BundleError(f"the exported policy differs from torch by {parity:.2e}")
+        raise BundleError(
+            f"the exported policy differs from torch by {parity:.2e} on logits up to {scale:.3g}"
+            f" (tolerance {PARITY_TOLERANCE:g} of that)"
+        )
     os.replace(tmp, out / GRAPH)
     from parl.policies.samples import PRIMITIVE_ACTIONS
 
@@ -97,6 +104,7 @@ def export_policy(
         + (["b"] if _queries_simulator(ckpt["config"]) else []),
         "training": training_summary(ckpt),
         "parity_max_abs": parity,
+        "parity_logit_scale": scale,
         **(extra or {}),
     }
     return write_json(out / MANIFEST, manifest, indent=1)
