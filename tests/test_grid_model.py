@@ -105,15 +105,21 @@ def test_encoder_is_local_and_sees_the_whole_grid():
     assert diff[1, 11] > 0
 
 
+def ideal_gate_inputs(obs: np.ndarray) -> torch.Tensor:
+    """``[B, 2, H, W]`` flood inputs: the true passable cells (empty, unlocked doors, the agent)
+    and the agent's cell, for gates that read them one to one."""
+    kind, state = obs[..., 0], obs[..., 2]
+    passable = (kind == 1) | ((kind == 4) & (state != 2)) | (kind == 10)
+    return torch.as_tensor(np.stack([passable, kind == 10], axis=1), dtype=torch.float32)
+
+
 def test_flood_channels_follow_walls_and_doors():
     """With ideal gates (passable cells, the agent's cell) the flood is exactly reachability."""
     from parl.models.grid import Flood
     from parl.training.labels import reachability
 
     obs = observations("two-corridors", 3)
-    kind, state = obs[..., 0], obs[..., 2]
-    passable = (kind == 1) | ((kind == 4) & (state != 2)) | (kind == 10)
-    h = torch.as_tensor(np.stack([passable, kind == 10], axis=1), dtype=torch.float32)
+    h = ideal_gate_inputs(obs)
     flood = Flood(2, 40)
     with torch.no_grad():  # saturated gates: sigmoid(100 h - 50) is 0 or 1
         flood.gates.weight.copy_(100 * torch.eye(2)[:, :, None, None])
@@ -132,9 +138,7 @@ def test_the_weakest_link_flood_does_not_fade_along_a_long_open_path():
     from parl.training.labels import reachability
 
     obs = observations("two-corridors", 3)
-    kind, state = obs[..., 0], obs[..., 2]
-    passable = (kind == 1) | ((kind == 4) & (state != 2)) | (kind == 10)
-    h = torch.as_tensor(np.stack([passable, kind == 10], axis=1), dtype=torch.float32)
+    h = ideal_gate_inputs(obs)
     out = {}
     for weakest in (False, True):
         flood = Flood(2, 40, weakest)
@@ -146,7 +150,7 @@ def test_the_weakest_link_flood_does_not_fade_along_a_long_open_path():
             out[weakest] = flood(h).numpy()[:, 0]
     for i in range(len(obs)):
         reached, _ = reachability(obs[i])
-        far = reached & (kind[i] != 10)
+        far = reached & (obs[i, ..., 0] != 10)
         assert np.allclose(out[True][i][far], 0.9, atol=1e-5)
         assert out[True][i][~reached].max() < 1e-6
         assert out[False][i][far].min() < 0.4  # 0.9 ** 10: the hall is long

@@ -32,6 +32,21 @@ PARITY_TOLERANCE = 1e-4
 SUPERVISION = {"low-level": ["a"], "end-to-end": ["a"], "high-level": ["a"]}
 
 
+def check_parity(got: np.ndarray, want: np.ndarray, graph: Path, what: str) -> tuple[float, float]:
+    """The largest ONNX-torch difference of ``got`` and ``want`` (logits) and their largest
+    magnitude (at least 1); above :data:`PARITY_TOLERANCE` of that magnitude the exported
+    ``graph`` is deleted and a :class:`BundleError` names the ``what`` that differs."""
+    parity = float(np.abs(got - want).max())
+    scale = max(1.0, float(np.abs(want).max()))
+    if parity > PARITY_TOLERANCE * scale:
+        graph.unlink()
+        raise BundleError(
+            f"the exported {what} differs from torch by {parity:.2e} on logits up to {scale:.3g}"
+            f" (tolerance {PARITY_TOLERANCE:g} of that)"
+        )
+    return parity, scale
+
+
 def _queries_simulator(config: dict[str, Any]) -> bool:
     """Whether a policy's training used (b) labels: stop samples."""
     return bool(config.get("stop_actions"))
@@ -80,14 +95,7 @@ def export_policy(
         want = model(torch.as_tensor(obs), torch.as_tensor(tokens)).numpy()
     session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
     got = session.run(["logits"], {"observation": obs, "tokens": tokens})[0]
-    parity = float(np.abs(got - want).max())
-    scale = max(1.0, float(np.abs(want).max()))
-    if parity > PARITY_TOLERANCE * scale:
-        tmp.unlink()
-        raise BundleError(
-            f"the exported policy differs from torch by {parity:.2e} on logits up to {scale:.3g}"
-            f" (tolerance {PARITY_TOLERANCE:g} of that)"
-        )
+    parity, scale = check_parity(got, want, tmp, "policy")
     os.replace(tmp, out / GRAPH)
     from parl.policies.samples import PRIMITIVE_ACTIONS
 

@@ -2,8 +2,9 @@
 
 The graph maps ``observation`` float32 ``[batch, 11, 512, 6]``, ``object_mask`` bool ``[batch,
 11]`` and ``action`` int64 ``[batch, K]`` (the schema's word ids) to ``logits`` float32 ``[batch,
-11]``. The export is checked against torch on rendered held-out scenes and refused above
-:data:`PARITY_TOLERANCE`. A shipped kitchen model carries its selector in ``selector/``.
+11]``. The export is checked against torch on rendered held-out scenes and refused as a policy's
+is (:func:`parl.policies.export.check_parity`). A shipped kitchen model carries its selector in
+``selector/``.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from parl.errors import BundleError, InputError
 FORMAT = "parl-selector/1"
 MANIFEST = "selector.json"
 GRAPH = "selector.onnx"
-PARITY_TOLERANCE = 1e-4
 INPUTS = ("observation", "object_mask", "action")
 
 
@@ -32,7 +32,7 @@ def export_selector(checkpoint: str | Path, out_dir: str | Path) -> Path:
 
     from parl.actions import ActionSchema
     from parl.bundle import write_json
-    from parl.policies.export import training_summary
+    from parl.policies.export import check_parity, training_summary
     from parl.policies.selector import load_selector_checkpoint, selector_from_checkpoint
     from parl.training.objects_export import held_out_scenes
 
@@ -57,10 +57,7 @@ def export_selector(checkpoint: str | Path, out_dir: str | Path) -> Path:
     session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
     got = session.run(["logits"], dict(zip(INPUTS, (points, masks, actions), strict=True)))[0]
     present = masks.astype(bool)
-    parity = float(np.abs(got - want)[present].max())
-    if parity > PARITY_TOLERANCE:
-        tmp.unlink()
-        raise BundleError(f"the exported selector differs from torch by {parity:.2e}")
+    parity, scale = check_parity(got[present], want[present], tmp, "selector")
     os.replace(tmp, out / GRAPH)
     manifest = {
         "format": FORMAT,
@@ -75,6 +72,7 @@ def export_selector(checkpoint: str | Path, out_dir: str | Path) -> Path:
         ),
         "training": training_summary(ckpt),
         "parity_max_abs": parity,
+        "parity_logit_scale": scale,
     }
     return write_json(out / MANIFEST, manifest, indent=1)
 
