@@ -10,7 +10,14 @@ import pytest
 from typer.testing import CliRunner
 
 from parl.cli import app
-from parl.eval.diagnose import CAUSES, StepView, classify, depth_profile, sequence_scores
+from parl.eval.diagnose import (
+    CAUSES,
+    StepView,
+    classify,
+    depth_profile,
+    sequence_scores,
+    verb_of,
+)
 
 runner = CliRunner()
 SEARCH_MISS, PREFERS_WRONG, UNDERRATES = CAUSES
@@ -39,14 +46,26 @@ def test_classify(chosen, accepted, chosen_len, true, true_len, cause) -> None:
 
 
 def test_depth_profile_pools_true_steps_by_depth() -> None:
-    def view(scores: list[float]) -> StepView:
-        return StepView(0, 0, False, [], 0.0, False, ["a"] * len(scores), scores, None)
+    def view(plan: list[str], scores: list[float]) -> StepView:
+        return StepView(0, 0, False, [], 0.0, False, plan, scores, None)
 
-    rows = depth_profile([view([0.9, 0.2, 0.1]), view([0.7, 0.8]), view([])], threshold=0.5)
+    views = [
+        view(["(pick-up red key)", "(open red door)", "(pick-up blue key)"], [0.9, 0.2, 0.1]),
+        view(["(open red door)", "(pick-up blue key)"], [0.7, 0.8]),
+        view([], []),
+    ]
+    rows = depth_profile(views, threshold=0.5)
     assert [r["depth"] for r in rows] == [0, 1, 2]
     assert [r["steps"] for r in rows] == [2, 2, 1]
     assert [r["mean"] for r in rows] == [0.8, 0.5, 0.1]
     assert [r["below_threshold"] for r in rows] == [0.0, 0.5, 1.0]
+    # per verb: depth 1 holds one open scored 0.2 and one pick-up scored 0.8
+    assert rows[1]["verbs"] == {
+        "open": {"steps": 1, "mean": 0.2, "below_threshold": 1.0},
+        "pick-up": {"steps": 1, "mean": 0.8, "below_threshold": 0.0},
+    }
+    assert list(rows[2]["verbs"]) == ["pick-up"]
+    assert verb_of("(pick-up red key)") == "pick-up" and verb_of("()") == ""
 
 
 def test_sequence_scores_reproduce_the_planner_s_own_step_scores(babyai_bundle: Path) -> None:

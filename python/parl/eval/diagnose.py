@@ -82,22 +82,39 @@ def sequence_scores(
     return scores
 
 
-def depth_profile(views: Sequence[StepView], threshold: float) -> list[dict[str, float]]:
+def depth_profile(views: Sequence[StepView], threshold: float) -> list[dict[str, Any]]:
     """Per depth along the true plans of ``views``: how many true steps lie there, their mean
-    feasibility and the share scored below ``threshold``."""
-    by_depth: dict[int, list[float]] = {}
+    feasibility and the share scored below ``threshold``, overall and per verb (``verbs``: a
+    weak depth is often one kind of action, such as the pick-up right after a rolled open)."""
+    by_depth: dict[int, list[tuple[str, float]]] = {}
     for view in views:
-        for depth, score in enumerate(view.true_scores):
-            by_depth.setdefault(depth, []).append(score)
-    return [
-        {
-            "depth": depth,
+        for depth, (action, score) in enumerate(zip(view.true_plan, view.true_scores, strict=True)):
+            by_depth.setdefault(depth, []).append((verb_of(action), score))
+
+    def stats(scores: list[float]) -> dict[str, Any]:
+        return {
             "steps": len(scores),
             "mean": round(float(np.mean(scores)), 3),
             "below_threshold": round(float(np.mean(np.asarray(scores) < threshold)), 3),
         }
-        for depth, scores in sorted(by_depth.items())
-    ]
+
+    rows = []
+    for depth, steps in sorted(by_depth.items()):
+        verbs = sorted({verb for verb, _ in steps})
+        rows.append(
+            {
+                "depth": depth,
+                **stats([score for _, score in steps]),
+                "verbs": {v: stats([x for verb, x in steps if verb == v]) for v in verbs},
+            }
+        )
+    return rows
+
+
+def verb_of(action: str) -> str:
+    """The verb of a formatted action, ``"(pick-up red key)"`` -> ``"pick-up"``."""
+    words = action.strip("()").split()
+    return words[0] if words else ""
 
 
 def diagnose(
@@ -227,4 +244,15 @@ def diagnosis_markdown(result: dict[str, Any]) -> str:
             f"| {row['depth']} | {row['steps']} | {rate_text(row['mean'])}"
             f" | {rate_text(row['below_threshold'])} |"
         )
+    lines += [
+        "",
+        "| Depth | Verb | Steps | Mean feasibility | Below threshold |",
+        "|---|---|---|---|---|",
+    ]
+    for row in result.get("true_plan_by_depth", []):
+        for verb, part in row.get("verbs", {}).items():
+            lines.append(
+                f"| {row['depth']} | {verb} | {part['steps']} | {rate_text(part['mean'])}"
+                f" | {rate_text(part['below_threshold'])} |"
+            )
     return "\n".join(lines)
