@@ -86,10 +86,12 @@ def depth_profile(views: Sequence[StepView], threshold: float) -> list[dict[str,
     """Per depth along the true plans of ``views``: how many true steps lie there, their mean
     feasibility and the share scored below ``threshold``, overall and per verb (``verbs``: a
     weak depth is often one kind of action, such as the pick-up right after a rolled open)."""
-    by_depth: dict[int, list[tuple[str, float]]] = {}
+    by_depth: dict[int, list[float]] = {}
+    by_verb: dict[int, dict[str, list[float]]] = {}
     for view in views:
         for depth, (action, score) in enumerate(zip(view.true_plan, view.true_scores, strict=True)):
-            by_depth.setdefault(depth, []).append((verb_of(action), score))
+            by_depth.setdefault(depth, []).append(score)
+            by_verb.setdefault(depth, {}).setdefault(verb_of(action), []).append(score)
 
     def stats(scores: list[float]) -> dict[str, Any]:
         return {
@@ -98,17 +100,14 @@ def depth_profile(views: Sequence[StepView], threshold: float) -> list[dict[str,
             "below_threshold": round(float(np.mean(np.asarray(scores) < threshold)), 3),
         }
 
-    rows = []
-    for depth, steps in sorted(by_depth.items()):
-        verbs = sorted({verb for verb, _ in steps})
-        rows.append(
-            {
-                "depth": depth,
-                **stats([score for _, score in steps]),
-                "verbs": {v: stats([x for verb, x in steps if verb == v]) for v in verbs},
-            }
-        )
-    return rows
+    return [
+        {
+            "depth": depth,
+            **stats(scores),
+            "verbs": {v: stats(by_verb[depth][v]) for v in sorted(by_verb[depth])},
+        }
+        for depth, scores in sorted(by_depth.items())
+    ]
 
 
 def verb_of(action: str) -> str:
