@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from parl.cli import app
 from parl.demo import run_demo
-from parl.errors import BundleError
+from parl.errors import BundleError, InputError
 from parl.eval.frames import BANNER
 
 
@@ -44,6 +44,14 @@ def test_demo_cli_with_a_bundle(tmp_path: Path, babyai_bundle: Path) -> None:
     res = CliRunner().invoke(app, ["demo", "--bundle", str(babyai_bundle), "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert out.is_file() and "wrote" in res.output
+    args = ["demo", "--bundle", str(babyai_bundle), "--out", str(out), "--revisit-mask"]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+
+
+def test_revisit_masks_are_refused_for_a_kitchen(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="revisit masks are a BabyAI closed-loop option"):
+        run_demo("kitchen/sink", tmp_path / "x.gif", echo=lambda s: None, revisit_mask=True)
 
 
 def test_an_unknown_shipped_name_is_a_clear_error(tmp_path: Path) -> None:

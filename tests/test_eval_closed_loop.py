@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from parl.actions import AbstractAction
@@ -396,3 +397,69 @@ def test_many_envs_side_by_side_give_the_one_by_one_episodes(open_loop) -> None:
         evaluate_setting("key-door", source, num_tasks=1, progress=False, envs=0)
     with pytest.raises(InputError, match="cannot plan many episodes"):
         evaluate_setting("key-door", OracleSource(), num_tasks=1, progress=False, envs=2)
+
+
+def test_a_revisited_state_masks_what_was_done_there_before() -> None:
+    """With ``revisit_mask`` every plan request at a state the episode came back to masks the
+    actions executed from it before; without it, nothing but failed actions is masked, and a
+    source that cycles between two pick-ups cycles."""
+    from parl.planning.closed_loop import abstract_state
+
+    env = make("key-door", **split_options("longer-steps", "test"))
+    env.reset(seed=SEED)
+    key = shortest_plan(env.unwrapped)[0]
+    box = AbstractAction.of("pick-up", ["red", "box"])
+
+    class Cycle:
+        """Picks up the key, else the box (whichever is not masked), else asks the oracle."""
+
+        schema = OracleSource().schema
+
+        def __init__(self) -> None:
+            self.calls: list[tuple[bytes, list[AbstractAction]]] = []
+
+        def propose(self, env, observation, goal, exclude) -> Proposal:
+            self.calls.append((abstract_state(observation), list(exclude)))
+            for a in (key, box):
+                if a not in exclude:
+                    return Proposal((a,), (0.9,), 0.9, True, 0.001)
+            return OracleSource().propose(env, observation, goal, [])
+
+    def run(revisit: bool) -> tuple[Cycle, list[str]]:
+        source = Cycle()
+        episode = run_episode(env, SEED, source, max_actions=12, revisit_mask=revisit)
+        return source, [s.action for s in episode.trace]
+
+    source, actions = run(True)
+    revisits = 0
+    for i, (state, exclude) in enumerate(source.calls):
+        before = {actions[j] for j in range(i) if source.calls[j][0] == state}
+        assert before <= {str(a) for a in exclude}, i
+        revisits += bool(before)
+    assert revisits >= 2 and "(open red door)" in actions  # the oracle took over at a revisit
+    source, actions = run(False)
+    assert set(actions) == {str(key), str(box)}  # it only cycles
+    assert any(
+        source.calls[j][0] == state and not exclude
+        for i, (state, exclude) in enumerate(source.calls)
+        for j in range(i)
+    )
+
+
+def test_the_abstract_state_ignores_only_which_way_the_agent_faces() -> None:
+    from parl.envs.babyai.observation import AGENT_IDX
+    from parl.planning.closed_loop import abstract_state
+
+    env = make("key-door", **split_options("longer-steps", "test"))
+    obs = env.reset(seed=SEED)[0]
+    x, y = map(int, np.argwhere(obs[..., 0] == AGENT_IDX)[0])
+    moved = obs.copy()
+    moved[x, y] = (1, 0, 0, *obs[x, y, 3:])  # the agent steps off its cell, turned
+    moved[x + 1, y] = (AGENT_IDX, 0, 3, *obs[x, y, 3:])
+    assert abstract_state(moved) != abstract_state(obs)  # where it stands is kept
+    turned = obs.copy()
+    turned[x, y, 2] = (obs[x, y, 2] + 1) % 4
+    assert abstract_state(turned) == abstract_state(obs)
+    carrying = obs.copy()
+    carrying[..., 3] = 5
+    assert abstract_state(carrying) != abstract_state(obs)

@@ -20,6 +20,7 @@ from typing import Annotated, Any
 import typer
 
 from parl.bundle import Bundle, load_bundle
+from parl.errors import InputError
 from parl.eval.tasks import TEST_SEED
 from parl.planning.closed_loop import Episode, Step
 from parl.planning.sources import Proposal
@@ -62,13 +63,15 @@ def run_demo(
     tile_size: int = 24,
     echo=print,
     policy: str | Path | None = None,
+    revisit_mask: bool = False,
     **overrides: Any,
 ) -> tuple[Episode, Path]:
     """Run one closed-loop episode of ``model`` (a shipped name or a bundle directory; default
     :data:`DEFAULT_MODEL`) on a test task of ``setting`` and write its GIF; keyword
     ``overrides`` change single search settings; ``policy`` (a policy bundle, or a model name
-    whose bundle ships one) executes the abstract actions instead of the oracle controller.
-    Returns the episode and the GIF's path."""
+    whose bundle ships one) executes the abstract actions instead of the oracle controller;
+    ``revisit_mask``: see :mod:`parl.planning.closed_loop`. Returns the episode and the GIF's
+    path."""
     from dataclasses import replace
 
     import parl
@@ -83,6 +86,8 @@ def run_demo(
     path = resolve_bundle(model)
     bundle = load_bundle(path)
     if bundle.manifest.get("domain") == "kitchen":
+        if revisit_mask:
+            raise InputError("revisit masks are a BabyAI closed-loop option, not the kitchen's")
         return run_kitchen_demo(model, out, seed, setting, echo, learned=policy is not None)
     check_bundle(bundle)
     seed = TEST_SEED if seed is None else seed
@@ -110,7 +115,9 @@ def run_demo(
 
         executor = PolicyExecutor(resolve_policy(policy), name=str(policy))
         echo(f"low level: the learned policy {executor.policy.path}")
-    episode = run_episode(env, seed, source, on_step=on_step, executor=executor)
+    episode = run_episode(
+        env, seed, source, on_step=on_step, executor=executor, revisit_mask=revisit_mask
+    )
     verdict = "success" if episode.success else f"failure ({episode.failure}, {episode.end})"
     env.caption = [env.unwrapped.mission, f"{verdict} after {episode.steps} steps"]
     env.snapshot()
@@ -196,6 +203,9 @@ def demo_command(
     policy: Annotated[
         Path | None, typer.Option(help="execute abstract actions with this policy bundle")
     ] = None,
+    revisit_mask: Annotated[
+        bool, typer.Option(help="at a state seen before, mask the actions executed from it before")
+    ] = False,
 ) -> None:
     """Plan a test scene in closed loop, print the plans, write a GIF of the episode."""
     overrides: dict[str, Any] = {}
@@ -204,4 +214,7 @@ def demo_command(
     if threshold is not None:
         overrides["accept_threshold"] = threshold
     chosen = policy if policy is not None else (model if learned_policy else None)
-    run_demo(model, out, seed, setting, echo=typer.echo, policy=chosen, **overrides)
+    run_demo(
+        model, out, seed, setting, echo=typer.echo, policy=chosen, revisit_mask=revisit_mask,
+        **overrides,
+    )  # fmt: skip

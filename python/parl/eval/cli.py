@@ -126,6 +126,12 @@ def run_command(
             " or a shipped model whose bundle ships one) instead of the oracle controller"
         ),
     ] = None,
+    revisit_mask: Annotated[
+        bool,
+        typer.Option(
+            help="closed loop: at a state seen before, mask the actions executed from it before"
+        ),
+    ] = False,
     out: Annotated[Path, typer.Option(help="results directory")] = RESULTS,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
@@ -153,6 +159,7 @@ def run_command(
                 replan=not open_loop,
                 progress=progress,
                 executor=executor,
+                revisit_mask=revisit_mask,
             )
             for name in names
         ]
@@ -180,6 +187,7 @@ def run_command(
             progress=progress,
             envs=envs,
             executor=executor,
+            revisit_mask=revisit_mask,
         )
     for r in results:
         path = write_setting(r, out)

@@ -131,6 +131,8 @@ class SettingResult:
     """Closed loop (replanning after every action) or open loop (the first plan only)."""
     controller: str = "oracle"
     """What executed the abstract actions: ``oracle`` or the learned policy bundle's path."""
+    revisit_mask: bool = False
+    """Whether a revisited state masked the actions executed from it before (closed loop)."""
 
     def summary(self) -> dict[str, Any]:
         """:func:`summarise` of the episodes, against the paper's figure for this mode."""
@@ -147,6 +149,7 @@ class SettingResult:
             "options": s.options(),
             "source": self.source,
             "controller": self.controller,
+            "revisit_mask": self.revisit_mask,
             "search": self.search,
             "seed": self.seed,
             "seconds": self.seconds,
@@ -169,6 +172,7 @@ def evaluate_setting(
     progress: bool = True,
     envs: int = 1,
     executor: Executor | None = None,
+    revisit_mask: bool = False,
 ) -> SettingResult:
     """Run ``num_tasks`` tasks (seeds ``seed + i``) of ``setting``, open loop unless ``replan``.
 
@@ -177,7 +181,8 @@ def evaluate_setting(
     side by side and every replanning step plans all of them in one call (the source must have
     ``propose_batch``); the episodes are the same, and each step's planning time is its share of
     the batched call. ``executor`` executes abstract actions (default: the oracle controller;
-    a learned low-level policy: :class:`parl.policies.runtime.PolicyExecutor`).
+    a learned low-level policy: :class:`parl.policies.runtime.PolicyExecutor`). ``revisit_mask``:
+    see :mod:`parl.planning.closed_loop`.
     """
     spec = eval_setting(setting) if isinstance(setting, str) else setting
     wants_reference = getattr(source, "reference", False)
@@ -209,6 +214,7 @@ def evaluate_setting(
             max_actions=max_actions,
             on_episode=tick,
             executor=executor,
+            revisit_mask=revisit_mask,
         )
         bar.close()
     else:
@@ -218,7 +224,13 @@ def evaluate_setting(
                 source.reference = reference_tasks is None or i < reference_tasks  # type: ignore[attr-defined]
             episodes.append(
                 run_episode(
-                    env, s, source, replan=replan, max_actions=max_actions, executor=executor
+                    env,
+                    s,
+                    source,
+                    replan=replan,
+                    max_actions=max_actions,
+                    executor=executor,
+                    revisit_mask=revisit_mask,
                 )
             )
             bar.set_postfix(success=f"{sum(e.success for e in episodes) / len(episodes):.3f}")
@@ -233,6 +245,7 @@ def evaluate_setting(
         time.perf_counter() - start,
         replan,
         "oracle" if executor is None else str(getattr(executor, "name", type(executor).__name__)),
+        revisit_mask and replan,
     )
 
 
@@ -294,6 +307,7 @@ def evaluate_bundle(
     progress: bool = True,
     envs: int = 1,
     executor: Executor | None = None,
+    revisit_mask: bool = False,
 ) -> list[SettingResult]:
     """Evaluate one BabyAI bundle on each named setting (see :data:`EVAL_SETTINGS`).
 
@@ -318,6 +332,7 @@ def evaluate_bundle(
             progress=progress,
             envs=envs,
             executor=executor,
+            revisit_mask=revisit_mask,
         )
         for spec in specs
     ]

@@ -248,6 +248,7 @@ def _entry(r: dict[str, Any]) -> dict[str, Any]:
         "search": r.get("search"),
         "source": r["source"],
         "controller": r.get("controller", "oracle"),
+        "revisit_mask": r.get("revisit_mask", False),
         **r["summary"],
     }
 
@@ -274,10 +275,15 @@ def write_summary(out_dir: str | Path) -> dict[str, Path]:
         )
         row = "Ours (high only)" if controllers == ["oracle"] else "Ours (high + low)"
         target = f"; target {TARGET}." if controllers == ["oracle"] else "."
+        revisits = (
+            ", and at a revisited state the actions executed from it before"
+            if all(r.get("revisit_mask") for r in results)
+            else ""
+        )
         md += [
             f"Success over test tasks ({executed_by}, replanning after every"
-            " abstract action, a failed action masked at the next root, a plan below the accept"
-            f' threshold executed anyway), against the paper\'s Table 1 "{row}"{target}'
+            f" abstract action, a failed action masked at the next root{revisits}, a plan below"
+            f' the accept threshold executed anyway), against the paper\'s Table 1 "{row}"{target}'
             " 95% CI: the Wilson interval. Shares:"
             " first plans repeating an abstract action, executed actions the environment could"
             " not execute, plans scoring below the accept threshold. Planning times are per"

@@ -7,6 +7,13 @@ is masked at the root of the next search, and the masks accumulate until an acti
 walking about does not make an infeasible action feasible (a learned policy moves before it gives
 up), and the deterministic search would otherwise propose the failed actions again in turn.
 
+**Revisit masks** (``revisit_mask=True``, closed loop only): at a state seen before in the episode
+(the same observation, whichever way the agent faces), the actions executed from it before are
+masked too. Without them a deterministic planner that walked back into a state chooses as it
+did there and the episode cycles (``(pick-up key) (pick-up ball) (pick-up key) ...``) until the
+action limit; on the first 100 validation tasks every failed Two-Corridors episode of the shipped
+model repeated an action pair at least 3 times.
+
 **Open loop** (``replan=False``, the paper's "without replanning" ablation): the first plan is
 executed action after action with the oracle controller, no replanning and no masks; the episode
 ends when the plan ends (``"plan ended"``), an action fails (``"action failed"``) or the mission
@@ -127,6 +134,16 @@ class Episode:
         return cls(**{k: v for k, v in data.items() if k in own}, trace=trace)
 
 
+def abstract_state(observation: np.ndarray) -> bytes:
+    """A key of the observation that ignores which way the agent faces (its cell's values
+    blanked; where it stands, the layout, the doors' states and what is carried are kept)."""
+    from parl.envs.babyai.observation import AGENT_IDX
+
+    cells = np.asarray(observation).astype(np.uint8)
+    cells[cells[..., 0] == AGENT_IDX, :3] = 0
+    return cells.tobytes()
+
+
 def failure_kind(episode: Episode) -> str | None:
     """The cause of a failed episode (one of :data:`FAILURE_KINDS`), ``None`` for a success."""
     if episode.success:
@@ -171,14 +188,16 @@ def run_episode(
     max_feasible: int | None = None,
     on_step: Callable[[Step, Proposal], None] | None = None,
     executor: Executor | None = None,
+    revisit_mask: bool = False,
 ) -> Episode:
     """Reset ``env`` (a PARL BabyAI env, possibly wrapped) with ``seed`` and run the episode.
 
-    ``replan=False`` runs it open loop. ``on_step`` is called before each action is executed
-    with the plan it heads (the demo uses it to caption frames). With ``max_feasible`` the episode
-    ends (``"action limit"``) once that many actions were executed successfully (on-policy data
-    collection caps episodes this way). ``executor`` executes each abstract action (default:
-    the oracle controller).
+    ``replan=False`` runs it open loop; ``revisit_mask`` masks at a revisited state the actions
+    executed from it before (see the module docstring). ``on_step`` is called before each action
+    is executed with the plan it heads (the demo uses it to caption frames). With
+    ``max_feasible`` the episode ends (``"action limit"``) once that many actions were executed
+    successfully (on-policy data collection caps episodes this way). ``executor`` executes each
+    abstract action (default: the oracle controller).
     """
     episode = episode_steps(
         env,
@@ -189,6 +208,7 @@ def run_episode(
         max_feasible=max_feasible,
         on_step=on_step,
         executor=executor,
+        revisit_mask=revisit_mask,
     )
     try:
         request = next(episode)
@@ -208,6 +228,7 @@ def run_episodes(
     max_actions: int = MAX_ABSTRACT_ACTIONS,
     on_episode: Callable[[Episode], None] | None = None,
     executor: Executor | None = None,
+    revisit_mask: bool = False,
 ) -> list[Episode]:
     """The episodes of ``seeds`` (in that order), ``len(envs)`` at a time.
 
@@ -239,6 +260,7 @@ def run_episodes(
                 replan=replan,
                 max_actions=max_actions,
                 executor=executor,
+                revisit_mask=revisit_mask,
             )
             try:
                 active[slot] = (index, episode, next(episode))
@@ -285,6 +307,7 @@ def episode_steps(
     max_feasible: int | None = None,
     on_step: Callable[[Step, Proposal], None] | None = None,
     executor: Executor | None = None,
+    revisit_mask: bool = False,
 ) -> Generator[Request, Proposal, Episode]:
     """One episode as a coroutine: yields each :class:`Request` for a plan, is sent the
     :class:`Proposal`, and returns the :class:`Episode` (see :func:`run_episode`)."""
@@ -298,6 +321,7 @@ def episode_steps(
     truth = goal_action(u)
     episode = Episode(seed, mission, str(goal), int(info["plan_length"]))
     exclude: list[AbstractAction] = []
+    tried: dict[bytes, list[AbstractAction]] = {}  # revisit masks: state -> actions taken there
     distance = _distance(u, truth)
     proposal = Proposal(())
     while True:
@@ -306,8 +330,10 @@ def episode_steps(
             break
         before = u.last_obs.copy()
         planned = replan or not episode.trace
+        state = abstract_state(before) if revisit_mask and replan else None
         if planned:
-            proposal = yield Request(env, before.astype("float32"), goal, tuple(exclude))
+            masked = [*exclude, *(a for a in tried.get(state, []) if a not in exclude)]
+            proposal = yield Request(env, before.astype("float32"), goal, tuple(masked))
         else:
             rest = proposal.actions[1:]
             proposal = replace(proposal, actions=rest, scores=proposal.scores[1:], seconds=0.0)
@@ -327,6 +353,8 @@ def episode_steps(
             episode.end = "no plan"
             break
         action = proposal.actions[0]
+        if state is not None:
+            tried.setdefault(state, []).append(action)
         step.action = str(action)
         if on_step is not None:
             on_step(step, proposal)
