@@ -41,6 +41,8 @@ class Row:
     supervision: str
     paper: tuple[float | None, ...] | None = None  # per column, in EVAL_SETTINGS order
     check: str | None = None  # the label the row's bundles must declare (None: not checked)
+    revisit_mask: bool = False  # the closed loop masked, at a revisited state, what it did there
+    paper_row: str = ""  # the paper's row its figures are from, where not the same label
 
 
 ROWS = (
@@ -57,6 +59,26 @@ ROWS = (
     Row("High-Level BC", "baselines/high-level-bc", "settings", "(a)", (0.0,) * 4),
     Row("High-Level A2C", "baselines/high-level-a2c", "settings", "reward", (0.27, 0.0, 0.44, 0.0)),
     Row("Ours (high only)", "headline", "settings", "(a)+(b)", (0.87, 0.89, 0.94, 0.91), "(a)+(b)"),
+    Row(
+        "Ours (high + low), revisit masks",
+        "revisit-high-low",
+        "settings",
+        "(a)+(b)",
+        (0.45, 0.39, 0.52, 0.27),
+        "(a)+(b)",
+        revisit_mask=True,
+        paper_row="Ours (high + low)",
+    ),
+    Row(
+        "Ours (high only), revisit masks",
+        "revisit",
+        "settings",
+        "(a)+(b)",
+        (0.87, 0.89, 0.94, 0.91),
+        "(a)+(b)",
+        revisit_mask=True,
+        paper_row="Ours (high only)",
+    ),
     Row(
         "Ours (high only), without replanning",
         "headline",
@@ -100,6 +122,12 @@ def _entries(root: Path, row: Row) -> list[dict[str, Any] | None]:
         return [None] * len(EVAL_SETTINGS)
     found = json.loads(path.read_text()).get(row.mode, {})
     entries = [found.get(name) for name in EVAL_SETTINGS]
+    for e in entries:
+        if e is not None and bool(e.get("revisit_mask", False)) != row.revisit_mask:
+            raise SystemExit(
+                f"{row.label}: {path} has revisit_mask = {e.get('revisit_mask', False)},"
+                f" the row expects {row.revisit_mask}"
+            )
     if row.check is not None:
         for e in entries:
             source = (e or {}).get("source", "")
@@ -136,6 +164,7 @@ def build(root: Path) -> dict[str, Any]:
                 "mode": row.mode,
                 "supervision": row.supervision,
                 "paper": list(row.paper) if row.paper else None,
+                "paper_row": row.paper_row or row.label,
                 "cells": {
                     name: None
                     if e is None
@@ -171,14 +200,16 @@ def markdown(table: dict[str, Any]) -> str:
         lines.append(f"| {row['label']} | {row['supervision']} | " + " | ".join(cells) + " |")
         if row["paper"]:
             paper = ["" if p is None else f"{p:.2f}" for p in row["paper"]]
-            lines.append(f"| *paper: {row['label']}* | | " + " | ".join(paper) + " |")
+            lines.append(f"| *paper: {row['paper_row']}* | | " + " | ".join(paper) + " |")
     return "\n".join(
         [
             "# Table 1 (BabyAI)",
             "",
             "Success [95% Wilson interval] (number of test tasks), each row under its paper"
             " figure's row in italics. High-only rows execute abstract actions with the oracle"
-            " controller; high + low with the learned low-level policy. " + SUPERVISION,
+            " controller; high + low with the learned low-level policy. Closed loop: a failed"
+            " action is masked at the next root; in the rows with revisit masks, also the actions"
+            " executed before from a state the episode comes back to. " + SUPERVISION,
             "",
             *lines,
             "",
