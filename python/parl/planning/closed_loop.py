@@ -11,8 +11,8 @@ up), and the deterministic search would otherwise propose the failed actions aga
 (the same observation, whichever way the agent faces), the actions executed from it before are
 masked too. Without them a deterministic planner that walked back into a state chooses as it
 did there and the episode cycles (``(pick-up key) (pick-up ball) (pick-up key) ...``) until the
-action limit; on the first 100 validation tasks every failed Two-Corridors episode of the shipped
-model repeated an action pair at least 3 times.
+action limit; on the first 100 validation tasks, 57 of the shipped Two-Corridors model's 58
+failed episodes repeated an action pair at least 3 times.
 
 **Open loop** (``replan=False``, the paper's "without replanning" ablation): the first plan is
 executed action after action with the oracle controller, no replanning and no masks; the episode
