@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -45,40 +45,29 @@ class Row:
     paper_row: str = ""  # the paper's row its figures are from, where not the same label
 
 
+HIGH_LOW = Row(
+    "Ours (high + low)", "high-low", "settings", "(a)+(b)", (0.45, 0.39, 0.52, 0.27), "(a)+(b)"
+)
+HIGH_ONLY = Row(
+    "Ours (high only)", "headline", "settings", "(a)+(b)", (0.87, 0.89, 0.94, 0.91), "(a)+(b)"
+)
+
+
+def with_revisit_masks(row: Row, directory: str) -> Row:
+    """``row`` measured with revisit masks, in ``directory``, against the same paper figures."""
+    label = f"{row.label}, revisit masks"
+    return replace(row, label=label, directory=directory, revisit_mask=True, paper_row=row.label)
+
+
 ROWS = (
     Row("End-to-End BC", "baselines/end-to-end-bc", "settings", "(a)", (0.0, 0.0, 0.0, 0.0)),
     Row("End-to-End A2C", "baselines/end-to-end-a2c", "settings", "reward", (0.0,) * 4),
-    Row(
-        "Ours (high + low)",
-        "high-low",
-        "settings",
-        "(a)+(b)",
-        (0.45, 0.39, 0.52, 0.27),
-        "(a)+(b)",
-    ),
+    HIGH_LOW,
     Row("High-Level BC", "baselines/high-level-bc", "settings", "(a)", (0.0,) * 4),
     Row("High-Level A2C", "baselines/high-level-a2c", "settings", "reward", (0.27, 0.0, 0.44, 0.0)),
-    Row("Ours (high only)", "headline", "settings", "(a)+(b)", (0.87, 0.89, 0.94, 0.91), "(a)+(b)"),
-    Row(
-        "Ours (high + low), revisit masks",
-        "revisit-high-low",
-        "settings",
-        "(a)+(b)",
-        (0.45, 0.39, 0.52, 0.27),
-        "(a)+(b)",
-        revisit_mask=True,
-        paper_row="Ours (high + low)",
-    ),
-    Row(
-        "Ours (high only), revisit masks",
-        "revisit",
-        "settings",
-        "(a)+(b)",
-        (0.87, 0.89, 0.94, 0.91),
-        "(a)+(b)",
-        revisit_mask=True,
-        paper_row="Ours (high only)",
-    ),
+    HIGH_ONLY,
+    with_revisit_masks(HIGH_LOW, "revisit-high-low"),
+    with_revisit_masks(HIGH_ONLY, "revisit"),
     Row(
         "Ours (high only), without replanning",
         "headline",

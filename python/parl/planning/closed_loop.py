@@ -332,7 +332,9 @@ def episode_steps(
         planned = replan or not episode.trace
         state = abstract_state(before) if revisit_mask and replan else None
         if planned:
-            masked = [*exclude, *(a for a in tried.get(state, []) if a not in exclude)]
+            masked = [*exclude]
+            if state is not None:
+                masked += [a for a in tried.get(state, []) if a not in exclude]
             proposal = yield Request(env, before.astype("float32"), goal, tuple(masked))
         else:
             rest = proposal.actions[1:]
