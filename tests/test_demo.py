@@ -44,7 +44,7 @@ def test_demo_cli_with_a_bundle(tmp_path: Path, babyai_bundle: Path) -> None:
     res = CliRunner().invoke(app, ["demo", "--bundle", str(babyai_bundle), "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert out.is_file() and "wrote" in res.output
-    args = ["demo", "--bundle", str(babyai_bundle), "--out", str(out), "--revisit-mask"]
+    args = ["demo", "--bundle", str(babyai_bundle), "--out", str(out), "--no-revisit-mask"]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
 

@@ -400,9 +400,9 @@ def test_many_envs_side_by_side_give_the_one_by_one_episodes(open_loop) -> None:
 
 
 def test_a_revisited_state_masks_what_was_done_there_before() -> None:
-    """With ``revisit_mask`` every plan request at a state the episode came back to masks the
-    actions executed from it before; without it, nothing but failed actions is masked, and a
-    source that cycles between two pick-ups cycles."""
+    """With revisit masks (the default) every plan request at a state the episode came back to
+    masks the actions executed from it before; without them, nothing but failed actions is
+    masked, and a source that cycles between two pick-ups cycles."""
     from parl.planning.closed_loop import abstract_state
 
     env = make("key-door", **split_options("longer-steps", "test"))
@@ -425,12 +425,14 @@ def test_a_revisited_state_masks_what_was_done_there_before() -> None:
                     return Proposal((a,), (0.9,), 0.9, True, 0.001)
             return OracleSource().propose(env, observation, goal, [])
 
-    def run(revisit: bool) -> tuple[Cycle, list[str]]:
+    def run(revisit: bool | None) -> tuple[Cycle, list[str]]:
         source = Cycle()
-        episode = run_episode(env, SEED, source, max_actions=12, revisit_mask=revisit)
+        flag = {} if revisit is None else {"revisit_mask": revisit}
+        episode = run_episode(env, SEED, source, max_actions=12, **flag)
         return source, [s.action for s in episode.trace]
 
     source, actions = run(True)
+    assert run(None)[1] == actions  # on by default
     revisits = 0
     for i, (state, exclude) in enumerate(source.calls):
         before = {actions[j] for j in range(i) if source.calls[j][0] == state}

@@ -63,15 +63,15 @@ def run_demo(
     tile_size: int = 24,
     echo=print,
     policy: str | Path | None = None,
-    revisit_mask: bool = False,
+    revisit_mask: bool | None = None,
     **overrides: Any,
 ) -> tuple[Episode, Path]:
     """Run one closed-loop episode of ``model`` (a shipped name or a bundle directory; default
     :data:`DEFAULT_MODEL`) on a test task of ``setting`` and write its GIF; keyword
     ``overrides`` change single search settings; ``policy`` (a policy bundle, or a model name
     whose bundle ships one) executes the abstract actions instead of the oracle controller;
-    ``revisit_mask``: see :mod:`parl.planning.closed_loop`. Returns the episode and the GIF's
-    path."""
+    ``revisit_mask`` (BabyAI only; ``None``: on): see :mod:`parl.planning.closed_loop`. Returns
+    the episode and the GIF's path."""
     from dataclasses import replace
 
     import parl
@@ -115,8 +115,9 @@ def run_demo(
 
         executor = PolicyExecutor(resolve_policy(policy), name=str(policy))
         echo(f"low level: the learned policy {executor.policy.path}")
+    revisit = revisit_mask is not False
     episode = run_episode(
-        env, seed, source, on_step=on_step, executor=executor, revisit_mask=revisit_mask
+        env, seed, source, on_step=on_step, executor=executor, revisit_mask=revisit
     )
     verdict = "success" if episode.success else f"failure ({episode.failure}, {episode.end})"
     env.caption = [env.unwrapped.mission, f"{verdict} after {episode.steps} steps"]
@@ -204,8 +205,13 @@ def demo_command(
         Path | None, typer.Option(help="execute abstract actions with this policy bundle")
     ] = None,
     revisit_mask: Annotated[
-        bool, typer.Option(help="at a state seen before, mask the actions executed from it before")
-    ] = False,
+        bool | None,
+        typer.Option(
+            "--revisit-mask/--no-revisit-mask",
+            help="BabyAI: at a state seen before, mask the actions executed from it before"
+            " [default: on]",
+        ),
+    ] = None,
 ) -> None:
     """Plan a test scene in closed loop, print the plans, write a GIF of the episode."""
     overrides: dict[str, Any] = {}

@@ -56,6 +56,12 @@ OpenLoopOption = Annotated[
         " writes open-loop-SETTING.json",
     ),
 ]
+RevisitMaskOption = Annotated[
+    bool,
+    typer.Option(
+        help="closed loop: at a state seen before, also mask the actions executed from it before"
+    ),
+]
 
 
 def _print_summary(name: str, s: dict[str, Any], mode: str) -> None:
@@ -126,12 +132,7 @@ def run_command(
             " or a shipped model whose bundle ships one) instead of the oracle controller"
         ),
     ] = None,
-    revisit_mask: Annotated[
-        bool,
-        typer.Option(
-            help="closed loop: at a state seen before, mask the actions executed from it before"
-        ),
-    ] = False,
+    revisit_mask: RevisitMaskOption = True,
     out: Annotated[Path, typer.Option(help="results directory")] = RESULTS,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
@@ -322,6 +323,7 @@ def sweep_command(
     tasks: Annotated[int, typer.Option(help="validation tasks per point")] = 50,
     seed: Annotated[int | None, typer.Option(help="first validation seed")] = None,
     open_loop: OpenLoopOption = False,
+    revisit_mask: RevisitMaskOption = True,
     threads: ThreadsOption = None,
     dedupe: DedupeOption = None,
     transition_batch: TransitionBatchOption = None,
@@ -344,6 +346,7 @@ def sweep_command(
         dedupe=dedupe,
         transition_batch=transition_batch,
         replan=not open_loop,
+        revisit_mask=revisit_mask,
         progress=progress,
     )
     for r in rows:

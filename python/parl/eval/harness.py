@@ -172,7 +172,7 @@ def evaluate_setting(
     progress: bool = True,
     envs: int = 1,
     executor: Executor | None = None,
-    revisit_mask: bool = False,
+    revisit_mask: bool = True,
 ) -> SettingResult:
     """Run ``num_tasks`` tasks (seeds ``seed + i``) of ``setting``, open loop unless ``replan``.
 
@@ -307,7 +307,7 @@ def evaluate_bundle(
     progress: bool = True,
     envs: int = 1,
     executor: Executor | None = None,
-    revisit_mask: bool = False,
+    revisit_mask: bool = True,
 ) -> list[SettingResult]:
     """Evaluate one BabyAI bundle on each named setting (see :data:`EVAL_SETTINGS`).
 

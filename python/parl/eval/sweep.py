@@ -35,11 +35,13 @@ def sweep(
     dedupe: bool | None = None,
     transition_batch: int | None = None,
     replan: bool = True,
+    revisit_mask: bool = True,
     progress: bool = True,
 ) -> list[dict[str, Any]]:
     """One row per (beam, horizon, threshold): success rate and interval, shares, planning ms.
 
     ``None`` (an axis, ``dedupe``, ``transition_batch``, ``threads``): the bundle's stored value.
+    ``revisit_mask``: the closed loop's revisit masks (see :mod:`parl.planning.closed_loop`).
     """
     from parl.bundle import load_bundle
     from parl.eval.tasks import check_disjoint, eval_setting, task_seeds
@@ -65,6 +67,7 @@ def sweep(
             num_tasks=num_tasks,
             seed=seed,
             replan=replan,
+            revisit_mask=revisit_mask,
             progress=progress,
         )
         s = result.summary()
@@ -74,6 +77,7 @@ def sweep(
             {
                 "setting": setting,
                 "replan": replan,
+                "revisit_mask": revisit_mask and replan,
                 **search_record(planner, search),
                 **{k: s[k] for k in keys + shares},
                 "median_ms": s["planning_time"]["median_ms"],

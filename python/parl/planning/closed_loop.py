@@ -7,9 +7,9 @@ is masked at the root of the next search, and the masks accumulate until an acti
 walking about does not make an infeasible action feasible (a learned policy moves before it gives
 up), and the deterministic search would otherwise propose the failed actions again in turn.
 
-**Revisit masks** (``revisit_mask=True``, closed loop only): at a state seen before in the episode
-(the same observation, whichever way the agent faces), the actions executed from it before are
-masked too. Without them a deterministic planner that walked back into a state chooses as it
+**Revisit masks** (closed loop, on unless ``revisit_mask=False``): at a state seen before in the
+episode (the same observation, whichever way the agent faces), the actions executed from it before
+are masked too. Without them a deterministic planner that walked back into a state chooses as it
 did there and the episode cycles (``(pick-up key) (pick-up ball) (pick-up key) ...``) until the
 action limit; on the first 100 validation tasks, 57 of the shipped Two-Corridors model's 58
 failed episodes repeated an action pair at least 3 times.
@@ -188,13 +188,13 @@ def run_episode(
     max_feasible: int | None = None,
     on_step: Callable[[Step, Proposal], None] | None = None,
     executor: Executor | None = None,
-    revisit_mask: bool = False,
+    revisit_mask: bool = True,
 ) -> Episode:
     """Reset ``env`` (a PARL BabyAI env, possibly wrapped) with ``seed`` and run the episode.
 
-    ``replan=False`` runs it open loop; ``revisit_mask`` masks at a revisited state the actions
-    executed from it before (see the module docstring). ``on_step`` is called before each action
-    is executed with the plan it heads (the demo uses it to caption frames). With
+    ``replan=False`` runs it open loop; ``revisit_mask`` (closed loop) masks at a revisited state
+    the actions executed from it before (see the module docstring). ``on_step`` is called before
+    each action is executed with the plan it heads (the demo uses it to caption frames). With
     ``max_feasible`` the episode ends (``"action limit"``) once that many actions were executed
     successfully (on-policy data collection caps episodes this way). ``executor`` executes each
     abstract action (default: the oracle controller).
@@ -228,7 +228,7 @@ def run_episodes(
     max_actions: int = MAX_ABSTRACT_ACTIONS,
     on_episode: Callable[[Episode], None] | None = None,
     executor: Executor | None = None,
-    revisit_mask: bool = False,
+    revisit_mask: bool = True,
 ) -> list[Episode]:
     """The episodes of ``seeds`` (in that order), ``len(envs)`` at a time.
 
@@ -307,7 +307,7 @@ def episode_steps(
     max_feasible: int | None = None,
     on_step: Callable[[Step, Proposal], None] | None = None,
     executor: Executor | None = None,
-    revisit_mask: bool = False,
+    revisit_mask: bool = True,
 ) -> Generator[Request, Proposal, Episode]:
     """One episode as a coroutine: yields each :class:`Request` for a plan, is sent the
     :class:`Proposal`, and returns the :class:`Episode` (see :func:`run_episode`)."""
