@@ -34,9 +34,21 @@ def held_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_results_files(tmp_path: Path) -> None:
-    for name in ("two-corridors", "key-door"):
-        write_setting(evaluate_setting(name, OracleSource(), num_tasks=3, progress=False), tmp_path)
+    for name, revisit in (("two-corridors", False), ("key-door", True)):
+        result = evaluate_setting(
+            name, OracleSource(), num_tasks=3, progress=False, revisit_mask=revisit
+        )
+        write_setting(result, tmp_path)
     paths = write_summary(tmp_path)
+    assert "revisit masks in some settings only" in paths["markdown"].read_text()
+    write_setting(
+        evaluate_setting("two-corridors", OracleSource(), num_tasks=3, progress=False), tmp_path
+    )
+    paths = write_summary(tmp_path)
+    assert (
+        "and at a revisited state the actions executed from it before"
+        in paths["markdown"].read_text()
+    )
     assert {p.name for p in paths.values()} == {"summary.json", "results.md", "success.png"}
     assert paths["chart"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = paths["markdown"].read_text()
