@@ -41,7 +41,7 @@ class Row:
     supervision: str
     paper: tuple[float | None, ...] | None = None  # per column, in EVAL_SETTINGS order
     check: str | None = None  # the label the row's bundles must declare (None: not checked)
-    revisit_mask: bool = False  # the closed loop masked, at a revisited state, what it did there
+    revisit_mask: bool | None = True  # our loop's revisit masks (open loop: off; None: baseline)
     paper_row: str = ""  # the paper's row its figures are from, where not the same label
 
 
@@ -53,21 +53,27 @@ HIGH_ONLY = Row(
 )
 
 
-def with_revisit_masks(row: Row, directory: str) -> Row:
-    """``row`` measured with revisit masks, in ``directory``, against the same paper figures."""
-    label = f"{row.label}, revisit masks"
-    return replace(row, label=label, directory=directory, revisit_mask=True, paper_row=row.label)
+def without_revisit_masks(row: Row, directory: str) -> Row:
+    """``row`` measured without revisit masks, in ``directory``, against the same paper figures."""
+    label = f"{row.label}, without revisit masks"
+    return replace(row, label=label, directory=directory, revisit_mask=False, paper_row=row.label)
 
 
 ROWS = (
-    Row("End-to-End BC", "baselines/end-to-end-bc", "settings", "(a)", (0.0, 0.0, 0.0, 0.0)),
-    Row("End-to-End A2C", "baselines/end-to-end-a2c", "settings", "reward", (0.0,) * 4),
+    Row("End-to-End BC", "baselines/end-to-end-bc", "settings", "(a)", (0.0,) * 4, None, None),
+    Row("End-to-End A2C", "baselines/end-to-end-a2c", "settings", "reward", (0.0,) * 4, None, None),
     HIGH_LOW,
-    Row("High-Level BC", "baselines/high-level-bc", "settings", "(a)", (0.0,) * 4),
-    Row("High-Level A2C", "baselines/high-level-a2c", "settings", "reward", (0.27, 0.0, 0.44, 0.0)),
+    Row("High-Level BC", "baselines/high-level-bc", "settings", "(a)", (0.0,) * 4, None, None),
+    Row(
+        "High-Level A2C",
+        "baselines/high-level-a2c",
+        "settings",
+        "reward",
+        (0.27, 0.0, 0.44, 0.0),
+        None,
+        None,
+    ),
     HIGH_ONLY,
-    with_revisit_masks(HIGH_LOW, "revisit-high-low"),
-    with_revisit_masks(HIGH_ONLY, "revisit"),
     Row(
         "Ours (high only), without replanning",
         "headline",
@@ -75,13 +81,17 @@ ROWS = (
         "(a)+(b)",
         (None, 0.65, None, None),
         "(a)+(b)",
+        False,
     ),
+    without_revisit_masks(HIGH_LOW, "high-low-without-revisit-masks"),
+    without_revisit_masks(HIGH_ONLY, "without-revisit-masks"),
     Row("Ours (high only), demonstrations only", "demonstrations-only", "settings", "(a)"),
     Row(
         "Ours (high only), demonstrations only, without replanning",
         "demonstrations-only",
         "open_loop",
         "(a)",
+        revisit_mask=False,
     ),
     Row(
         "Ablation: reachability targets",
@@ -98,6 +108,7 @@ ROWS = (
         "(a)+(b)+(c)",
         None,
         "(a)+(b)+(c)",
+        False,
     ),
 )
 
@@ -112,7 +123,9 @@ def _entries(root: Path, row: Row) -> list[dict[str, Any] | None]:
     found = json.loads(path.read_text()).get(row.mode, {})
     entries = [found.get(name) for name in EVAL_SETTINGS]
     for e in entries:
-        if e is not None and bool(e.get("revisit_mask", False)) != row.revisit_mask:
+        if row.revisit_mask is None or e is None:
+            continue
+        if bool(e.get("revisit_mask", False)) != row.revisit_mask:
             raise SystemExit(
                 f"{row.label}: {path} has revisit_mask = {e.get('revisit_mask', False)},"
                 f" the row expects {row.revisit_mask}"
@@ -196,9 +209,10 @@ def markdown(table: dict[str, Any]) -> str:
             "",
             "Success [95% Wilson interval] (number of test tasks), each row under its paper"
             " figure's row in italics. High-only rows execute abstract actions with the oracle"
-            " controller; high + low with the learned low-level policy. Closed loop: a failed"
-            " action is masked at the next root; in the rows with revisit masks, also the actions"
-            " executed before from a state the episode comes back to. " + SUPERVISION,
+            " controller; high + low with the learned low-level policy. Our closed loop: a failed"
+            " action is masked at the next root, and so are the actions executed before from a"
+            " state the episode comes back to (revisit masks), except in the rows without"
+            " them. " + SUPERVISION,
             "",
             *lines,
             "",
