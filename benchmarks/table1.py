@@ -53,6 +53,11 @@ HIGH_ONLY = Row(
 )
 
 
+def baseline(label: str, name: str, supervision: str, paper: tuple[float, ...]) -> Row:
+    """A baseline's row (``baselines/<name>``): its own loop, no revisit masks to check."""
+    return Row(label, f"baselines/{name}", "settings", supervision, paper, revisit_mask=None)
+
+
 def without_revisit_masks(row: Row, directory: str) -> Row:
     """``row`` measured without revisit masks, in ``directory``, against the same paper figures."""
     label = f"{row.label}, without revisit masks"
@@ -60,19 +65,11 @@ def without_revisit_masks(row: Row, directory: str) -> Row:
 
 
 ROWS = (
-    Row("End-to-End BC", "baselines/end-to-end-bc", "settings", "(a)", (0.0,) * 4, None, None),
-    Row("End-to-End A2C", "baselines/end-to-end-a2c", "settings", "reward", (0.0,) * 4, None, None),
+    baseline("End-to-End BC", "end-to-end-bc", "(a)", (0.0,) * 4),
+    baseline("End-to-End A2C", "end-to-end-a2c", "reward", (0.0,) * 4),
     HIGH_LOW,
-    Row("High-Level BC", "baselines/high-level-bc", "settings", "(a)", (0.0,) * 4, None, None),
-    Row(
-        "High-Level A2C",
-        "baselines/high-level-a2c",
-        "settings",
-        "reward",
-        (0.27, 0.0, 0.44, 0.0),
-        None,
-        None,
-    ),
+    baseline("High-Level BC", "high-level-bc", "(a)", (0.0,) * 4),
+    baseline("High-Level A2C", "high-level-a2c", "reward", (0.27, 0.0, 0.44, 0.0)),
     HIGH_ONLY,
     Row(
         "Ours (high only), without replanning",
@@ -81,7 +78,7 @@ ROWS = (
         "(a)+(b)",
         (None, 0.65, None, None),
         "(a)+(b)",
-        False,
+        revisit_mask=False,
     ),
     without_revisit_masks(HIGH_LOW, "high-low-without-revisit-masks"),
     without_revisit_masks(HIGH_ONLY, "without-revisit-masks"),
@@ -108,7 +105,7 @@ ROWS = (
         "(a)+(b)+(c)",
         None,
         "(a)+(b)+(c)",
-        False,
+        revisit_mask=False,
     ),
 )
 
