@@ -276,10 +276,12 @@ def write_summary(out_dir: str | Path) -> dict[str, Path]:
         row = "Ours (high only)" if controllers == ["oracle"] else "Ours (high + low)"
         target = f"; target {TARGET}." if controllers == ["oracle"] else "."
         flags = {bool(r.get("revisit_mask")) for r in results}
-        revisits = {
-            frozenset({True}): ", and at a revisited state the actions executed from it before",
-            frozenset({False}): ", no revisit masks",
-        }.get(frozenset(flags), ", revisit masks in some settings only (each file's revisit_mask)")
+        if flags == {True}:
+            revisits = ", and at a revisited state the actions executed from it before"
+        elif flags == {False}:
+            revisits = ", no revisit masks"
+        else:
+            revisits = ", revisit masks in some settings only (each file's revisit_mask)"
         md += [
             f"Success over test tasks ({executed_by}, replanning after every"
             f" abstract action, a failed action masked at the next root{revisits}, a plan below"

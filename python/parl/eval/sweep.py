@@ -77,7 +77,7 @@ def sweep(
             {
                 "setting": setting,
                 "replan": replan,
-                "revisit_mask": revisit_mask and replan,
+                "revisit_mask": result.revisit_mask,
                 **search_record(planner, search),
                 **{k: s[k] for k in keys + shares},
                 "median_ms": s["planning_time"]["median_ms"],
