@@ -157,6 +157,17 @@ def test_resume_continues_identically(tiny_dataset, tmp_path):
     ]
 
 
+def test_resume_with_more_epochs_continues_a_finished_run(tiny_dataset, tmp_path):
+    """A finished run resumed with a larger ``epochs`` trains on from its last epoch (on the
+    schedule stretched to the new count), keeping the epochs it had."""
+    cfg = tiny_config(tiny_dataset, tmp_path / "run", epochs=1)
+    done = load_checkpoint(train(cfg))
+    more = load_checkpoint(train(replace(cfg, epochs=2), resume=True))
+    assert (done["epoch"], more["epoch"]) == (1, 2)
+    assert more["history"][0] == done["history"][0] and len(more["history"]) == 2
+    assert any(not torch.equal(v, more["model"][k]) for k, v in done["model"].items())
+
+
 def test_export_and_cli(tiny_dataset, tmp_path):
     runner = CliRunner()
     from parl.cli import app
