@@ -31,8 +31,8 @@ def train_command(
 ) -> None:
     """Train the model a recipe names (BabyAI grid model, or with architecture = "objects" the
     kitchen object model); checkpoints every epoch to <run dir>/last.pt (and best.pt).
-    ``--resume`` with a larger ``--epochs`` trains a finished run on, its cosine schedule
-    stretched to the new count.
+    With --resume, a larger --epochs trains a finished run on, its cosine schedule stretched
+    to the new count.
 
     For several processes: torchrun --nproc_per_node 2 -m parl.training.train CONFIG (grid) or
     -m parl.training.objects CONFIG (objects).
