@@ -21,7 +21,10 @@ def train_command(
     resume: Annotated[
         bool, typer.Option(help="continue from <run dir>/last.pt if present")
     ] = False,
-    epochs: Annotated[int | None, typer.Option(help="override the config's epochs")] = None,
+    epochs: Annotated[
+        int | None,
+        typer.Option(help="override the config's epochs (with --resume: train a finished run on)"),
+    ] = None,
     out_dir: Annotated[Path | None, typer.Option(help="override the run directory")] = None,
     dataset: Annotated[Path | None, typer.Option(help="override the dataset directory")] = None,
     stop_after: Annotated[
