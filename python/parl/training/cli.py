@@ -23,7 +23,10 @@ def train_command(
     ] = False,
     epochs: Annotated[
         int | None,
-        typer.Option(help="override the config's epochs (with --resume: train a finished run on)"),
+        typer.Option(
+            help="override the config's epochs (with --resume: train a finished run on,"
+            " its schedule stretched)"
+        ),
     ] = None,
     out_dir: Annotated[Path | None, typer.Option(help="override the run directory")] = None,
     dataset: Annotated[Path | None, typer.Option(help="override the dataset directory")] = None,
@@ -34,8 +37,6 @@ def train_command(
 ) -> None:
     """Train the model a recipe names (BabyAI grid model, or with architecture = "objects" the
     kitchen object model); checkpoints every epoch to <run dir>/last.pt (and best.pt).
-    With --resume, a larger --epochs trains a finished run on, its cosine schedule stretched
-    to the new count.
 
     For several processes: torchrun --nproc_per_node 2 -m parl.training.train CONFIG (grid) or
     -m parl.training.objects CONFIG (objects).
