@@ -72,7 +72,8 @@ def test_demo_runs_each_setting_and_reads_it_from_the_bundle(
 
     lines: list[str] = []
     run_demo(babyai_bundle, tmp_path / "tc.gif", setting="two-corridors", echo=lines.append)
-    assert "Two-Corridors (longer steps) test task" in lines[0]
+    assert lines[0] == f"high level: the planner {babyai_bundle}"  # another setting's model
+    assert "Two-Corridors (longer steps) test task" in lines[1]
     bundle = load_bundle(babyai_bundle)
     assert demo_setting("babyai/all-objects-red-key", bundle) == "all-objects-red-key"
     red_key = {"setting": "all-objects", "options": {"withhold": ["red key"]}}

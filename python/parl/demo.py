@@ -98,6 +98,8 @@ def run_demo(
     env.caption = [f"{column.title} test task", "planning..."]
     steps: list[Step] = []
 
+    echo(f"high level: the planner {model}")  # another setting's tasks are allowed: say whose
+
     def on_step(step: Step, proposal: Proposal) -> None:
         mission = env.unwrapped.mission
         if not steps:
