@@ -174,11 +174,12 @@ def test_export_and_cli(tiny_dataset, tmp_path):
 
     config = ROOT / "training" / "tiny.toml"
     args = ["train", str(config), "--dataset", str(tiny_dataset), "--epochs", "2"]
-    args += ["--out-dir", str(tmp_path / "run")]
+    args += ["--out-dir", str(tmp_path / "run"), "--seed", "3"]
     res = runner.invoke(app, [*args, "--stop-after", "1"])
     assert res.exit_code == 0, res.output
     ckpt = torch.load(tmp_path / "run" / "last.pt", weights_only=False)
     assert ckpt["epoch"] == 1 and ckpt["config"]["epochs"] == 2  # stopped early, same schedule
+    assert ckpt["config"]["seed"] == 3
     res = runner.invoke(
         app, ["export", str(tmp_path / "run" / "last.pt"), str(tmp_path / "bundle")]
     )

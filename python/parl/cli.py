@@ -78,12 +78,36 @@ def bundle_command(
     print(f"  search ({stored}): {json.dumps({**settings.as_dict(), 'threads': threads})}")
     supervision = b.manifest.get("supervision", {}).get("label", "not declared")
     print(f"  supervision: {supervision}")
+    members = b.manifest.get("training", {}).get("members")
+    if b.manifest.get("training", {}).get("architecture") == "ensemble" and members:
+        print(f"  ensemble of {len(members)}: {', '.join(m.get('bundle', '?') for m in members)}")
+        what = "parity against the members (max abs diff)"
+    else:
+        what = "export parity (max |onnx - torch|)"
     parity = b.manifest.get("parity", {}).get("max_abs_diff")
     if parity:
-        print(f"  export parity (max |onnx - torch|): {json.dumps(parity)}")
+        print(f"  {what}: {json.dumps(parity)}")
     for low, manifest in (("policy", "policy.json"), ("selector", "selector.json")):
         if (b.path / low / manifest).is_file():
             print(f"  low level: {low}/ ({low} bundle, {manifest})")
+
+
+@app.command("ensemble")
+def ensemble_command(
+    members: Annotated[
+        list[str], typer.Argument(help="member bundles (directories or shipped names)")
+    ],
+    out: Annotated[str, typer.Option("--out", "-o", help="the ensemble bundle's directory")],
+) -> None:
+    """Join bundles of one schema into one bundle whose feasibility is the mean of theirs."""
+    from parl.bundle import load_bundle
+    from parl.ensemble import build_ensemble
+
+    path = build_ensemble(members, out)
+    b = load_bundle(path)
+    diffs = b.manifest["parity"]["max_abs_diff"]
+    print(f"{path}: ensemble of {len(members)} (mean), latent {list(b.latent_shape)}")
+    print(f"  parity against the members (max abs diff): {json.dumps(diffs)}")
 
 
 def _assignments(items: list[str]) -> dict[str, object]:

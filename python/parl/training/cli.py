@@ -34,6 +34,10 @@ def train_command(
         int | None,
         typer.Option(help="end this run after N epochs; the schedule still spans the config's"),
     ] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option(help="override the config's seed (an ensemble's members: one run per seed)"),
+    ] = None,
 ) -> None:
     """Train the model a recipe names (BabyAI grid model, or with architecture = "objects" the
     kitchen object model); checkpoints every epoch to <run dir>/last.pt (and best.pt).
@@ -57,6 +61,8 @@ def train_command(
             cfg = replace(cfg, out_dir=str(out_dir))
         if dataset is not None:
             cfg = replace(cfg, dataset=str(dataset))
+        if seed is not None:
+            cfg = replace(cfg, seed=seed)
         last = train(cfg, resume=resume, stop_after=stop_after)
     except ParlError as exc:
         _fail(exc)
