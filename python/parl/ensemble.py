@@ -60,7 +60,8 @@ def _members(paths: Sequence[str | Path]) -> list[Bundle]:
         elif b.observation_shape != first.observation_shape:
             what = f"observation shape {list(b.observation_shape)}"
         elif b.latent_shape[:-1] != first.latent_shape[:-1]:
-            what = f"latent shape {list(b.latent_shape)}, expected [{first.latent_shape[:-1]}, *]"
+            axes = ", ".join(map(str, first.latent_shape[:-1]))
+            what = f"latent shape {list(b.latent_shape)}, expected [{axes}, *]"
         elif b.manifest.get("supervision") != first.manifest.get("supervision"):
             what = "a different supervision"
         elif b.has_all_actions != first.has_all_actions:
@@ -146,7 +147,6 @@ def _parity(members: list[Bundle], ensemble: Bundle, obs: np.ndarray, seed: int)
 
     table = np.asarray(ensemble.schema.token_table, dtype=np.int64)
     actions = table[np.random.default_rng(seed).integers(0, len(table), size=len(obs))]
-
     parts = [OnnxModel(b) for b in members]
     whole = OnnxModel(ensemble)
     lat = [m.encode(obs) for m in parts]
@@ -201,11 +201,13 @@ def build_ensemble(
     loaded = [onnx.load(str(b.graph_path("encoder"))) for b in members]
     opset = max(o.version for m in loaded for o in m.opset_import if o.domain in ("", "ai.onnx"))
     ir_version = max(m.ir_version for m in loaded)
+    written = []  # every graph composed and saved before any replaces a file of the directory
     for graph in graphs:
-        model = _compose(members, graph, opset, ir_version)
         tmp = directory / f".{graph}.onnx.tmp"
-        onnx.save(model, str(tmp))
-        tmp.replace(directory / f"{graph}.onnx")
+        onnx.save(_compose(members, graph, opset, ir_version), str(tmp))
+        written.append((tmp, directory / f"{graph}.onnx"))
+    for tmp, path in written:
+        tmp.replace(path)
     ranges = [b.manifest.get("input_range", {}) for b in members]
     input_range = {}
     for key in ("observation", "latent"):
