@@ -71,11 +71,14 @@ def _members(paths: Sequence[str | Path]) -> list[Bundle]:
     return members
 
 
-def _compose(members: list[Bundle], graph: str, opset: int, ir_version: int) -> onnx.ModelProto:
-    """One graph of the ensemble from the members' graphs of that name."""
+def _compose(members: list[Bundle], graph: str) -> onnx.ModelProto:
+    """One graph of the ensemble from the members' graphs of that name (each read once), at the
+    highest opset and IR version among them."""
     io = graph_io(None)[graph]
     sizes = [b.latent_shape[-1] for b in members]
-    first = onnx.load(str(members[0].graph_path(graph)))
+    loaded = [onnx.load(str(b.graph_path(graph))) for b in members]
+    opset = max(o.version for m in loaded for o in m.opset_import if o.domain in ("", "ai.onnx"))
+    first = loaded[0]
     shared_inputs = {i.name: i for i in first.graph.input}
     nodes: list[onnx.NodeProto] = []
     initializers: list[onnx.TensorProto] = []
@@ -92,8 +95,8 @@ def _compose(members: list[Bundle], graph: str, opset: int, ir_version: int) -> 
                 axis=-1,
             )
         )
-    for i, b in enumerate(members):
-        model = compose.add_prefix(onnx.load(str(b.graph_path(graph))), _prefix(i))
+    for i, (b, member) in enumerate(zip(members, loaded, strict=True)):
+        model = compose.add_prefix(member, _prefix(i))
         for inp in model.graph.input:
             name = inp.name[len(_prefix(i)) :]
             if name not in shared_inputs:
@@ -123,22 +126,21 @@ def _compose(members: list[Bundle], graph: str, opset: int, ir_version: int) -> 
     g = helper.make_graph(nodes, f"ensemble_{graph}", inputs, [out_info], initializer=initializers)
     g.value_info.extend(value_info)
     model = helper.make_model(g, opset_imports=[helper.make_opsetid("", opset)])
-    model.ir_version = ir_version
+    model.ir_version = max(m.ir_version for m in loaded)
     onnx.checker.check_model(model)
     return model
 
 
 def _held_out(members: list[Bundle]) -> np.ndarray:
     """BabyAI scenes never collected, of the first member's training setting."""
-    from parl.training.export import held_out_observations
+    from parl.training.export import held_out_for
 
     if members[0].domain != "babyai":
         raise InputError(
             f"{members[0].path}: a {members[0].domain!r} bundle's ensemble needs example"
             " observations for its parity check"
         )
-    collection = members[0].manifest.get("data", {}).get("collection", {})
-    return held_out_observations(collection.get("setting", "key-door"), collection.get("options"))
+    return held_out_for(members[0].manifest.get("data"))
 
 
 def _parity(members: list[Bundle], ensemble: Bundle, obs: np.ndarray, seed: int) -> dict[str, Any]:
@@ -198,13 +200,10 @@ def build_ensemble(
     graphs = ["encoder", "feasibility", "transition"]
     if members[0].has_all_actions:
         graphs.append("feasibility_all")
-    loaded = [onnx.load(str(b.graph_path("encoder"))) for b in members]
-    opset = max(o.version for m in loaded for o in m.opset_import if o.domain in ("", "ai.onnx"))
-    ir_version = max(m.ir_version for m in loaded)
     written = []  # every graph composed and saved before any replaces a file of the directory
     for graph in graphs:
         tmp = directory / f".{graph}.onnx.tmp"
-        onnx.save(_compose(members, graph, opset, ir_version), str(tmp))
+        onnx.save(_compose(members, graph), str(tmp))
         written.append((tmp, directory / f"{graph}.onnx"))
     for tmp, path in written:
         tmp.replace(path)

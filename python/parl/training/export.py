@@ -32,6 +32,13 @@ def held_out_observations(setting: str, options: dict | None = None) -> np.ndarr
     return np.stack([env.reset(seed=s)[0] for s in PARITY_SEEDS]).astype(np.float32)
 
 
+def held_out_for(data: dict | None) -> np.ndarray:
+    """:func:`held_out_observations` of the setting and options a manifest's or checkpoint's
+    ``data`` record was collected with (Key-Door where it names none)."""
+    collection = (data or {}).get("collection", {})
+    return held_out_observations(collection.get("setting", "key-door"), collection.get("options"))
+
+
 def snap_margin_for(
     ckpt: dict[str, Any], snap: bool | None, margin: float | None, where: str
 ) -> float | None:
@@ -102,9 +109,7 @@ def export_checkpoint(
             model.transition.snap_content(model.encoder, cells, margin)
         except ValueError as exc:
             raise InputError(f"{checkpoint}: cannot snap content: {exc}") from exc
-    collection = ckpt.get("data", {}).get("collection", {})
-    setting = collection.get("setting", "key-door")
-    observations = held_out_observations(setting, collection.get("options"))
+    observations = held_out_for(ckpt.get("data"))
     training = {
         **training_record(ckpt, checkpoint, "grid"),
         "snap_content": margin is not None,
