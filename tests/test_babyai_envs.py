@@ -171,6 +171,7 @@ def test_plan_length_options(setting):
             env.reset(seed=seed)
             plan = shortest_plan(env)
             assert lo <= len(plan) <= hi and len(plan) == env.task.plan_length
+            assert len(set(plan)) == len(plan)  # what a bundle's distinct_actions declares
             lengths.add(len(plan))
         assert lengths == {n for n in (1, 3, 5, 7) if lo <= n <= hi}
 

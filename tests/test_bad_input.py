@@ -80,6 +80,8 @@ def test_bad_search_settings(planner) -> None:
             planner.plan(obs(planner), goal, accept_threshold=bad)
     with pytest.raises(InputError, match="dedupe must be true or false"):
         planner.plan(obs(planner), goal, dedupe="yes")
+    with pytest.raises(InputError, match="distinct_actions must be true or false"):
+        planner.plan(obs(planner), goal, distinct_actions=1)
     with pytest.raises(InputError, match="unknown search settings"):
         planner.plan(obs(planner), goal, beam=3)
     with pytest.raises(InputError, match=r"threads must be an integer in 1\.\.\d+ \(the CPUs"):

@@ -358,17 +358,23 @@ def test_search_settings_come_from_the_bundle_unless_given(babyai_bundle, tmp_pa
     stored = tmp_path / "stored"
     shutil.copytree(babyai_bundle, stored)
     manifest = json.loads((stored / "manifest.json").read_text())
-    manifest["search"] = {"beam_width": 3, "accept_threshold": 0.7, "dedupe": True}
+    manifest["search"] = {
+        "beam_width": 3,
+        "accept_threshold": 0.7,
+        "dedupe": True,
+        "distinct_actions": True,
+    }
     (stored / "manifest.json").write_text(json.dumps(manifest))
     expected = parl.load(stored).settings.as_dict()
     assert expected["beam_width"] == 3  # the planner reads the manifest's search settings
+    assert expected["distinct_actions"]
 
     kwargs = dict(num_tasks=1, progress=False)
     as_stored = evaluate_bundle(stored, ["key-door"], **kwargs)[0].search
     assert as_stored == {**expected, "threads": 1}
-    given = {"beam_width": 5, "horizon": None, "dedupe": False}
+    given = {"beam_width": 5, "horizon": None, "dedupe": False, "distinct_actions": False}
     mixed = evaluate_bundle(stored, ["key-door"], search=given, threads=2, **kwargs)[0].search
-    assert mixed == {**expected, "beam_width": 5, "dedupe": False, "threads": 2}
+    assert mixed == {**expected, **given, "horizon": expected["horizon"], "threads": 2}
 
 
 @pytest.mark.parametrize("open_loop", [False, True])

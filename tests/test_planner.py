@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 import threading
@@ -60,6 +61,7 @@ def test_rust_matches_the_reference_on_50_roots(kind, fixture_bundles) -> None:
             "exhaustive": bool(i % 2),
             "dedupe": bool(i % 3 == 0),
             "prune": bool(i % 5),
+            "distinct_actions": bool(i % 4 == 1),
         }
         mask = None if masks is None else masks[i]
         ours = planner.plan(obs[i], goal, mask=mask, **settings)
@@ -76,7 +78,8 @@ def test_rust_matches_the_reference_on_50_roots(kind, fixture_bundles) -> None:
 
 def test_dedupe_matches_the_reference_on_real_states_and_merges_nodes() -> None:
     """On the trained default bundle many feasible pick-ups lead to the same abstract state, so
-    merged nodes occur; the Rust search and the reference still choose identical plans."""
+    merged nodes occur; the Rust search and the reference still choose identical plans, with and
+    without ``distinct_actions`` (which then leaves no plan naming an action twice)."""
     from parl.envs.babyai import goal_action, make
     from parl.models.shipped import DEFAULT_MODEL, resolve_bundle
 
@@ -84,21 +87,27 @@ def test_dedupe_matches_the_reference_on_real_states_and_merges_nodes() -> None:
     bundle = load_bundle(path)
     planner, model = parl.load(path), OnnxModel(bundle)
     env = make("key-door", min_plan_length=5)
-    merged = 0
+    merged = repeated = 0
     for seed in range(6):
         env.reset(seed=seed)
         obs = env.unwrapped.last_obs.astype(np.float32)
         goal = goal_action(env.unwrapped)
         latent = model.encode(obs[None])[0]
-        for beam in (2, 8):
+        for beam, distinct in itertools.product((2, 8), (False, True)):
             settings = {"beam_width": beam, "horizon": 8, "max_batch": 256}
             settings.update(accept_threshold=0.99, exhaustive=False, dedupe=True)
-            ours = planner.plan(obs, goal, **settings)
-            ref = reference_for(bundle, model, latent, None, goal, **settings)
-            assert list(ours.indices) == ref.actions, (seed, beam)
+            ours = planner.plan(obs, goal, distinct_actions=distinct, **settings)
+            ref = reference_for(
+                bundle, model, latent, None, goal, distinct_actions=distinct, **settings
+            )
+            assert list(ours.indices) == ref.actions, (seed, beam, distinct)
             np.testing.assert_allclose(ours.scores, ref.scores, atol=1e-5)
+            repeats = len(set(ours.indices)) < len(ours.indices)
+            assert not (distinct and repeats)
+            repeated += repeats
             merged += ours.stats["duplicates"]
     assert merged > 0
+    assert repeated > 0  # without distinct_actions this model's plans do repeat actions
 
 
 def test_plan_batch_equals_plans_one_by_one(grid_bundle, object_bundle) -> None:

@@ -18,6 +18,7 @@ class _Settings(TypedDict):
     exhaustive: bool
     dedupe: bool
     prune: bool
+    distinct_actions: bool
     memory_budget_mb: NotRequired[int]  # DEFAULT_MEMORY_BUDGET_MB when absent
 
 def init_runtime(library: str) -> None:

@@ -49,6 +49,8 @@ class SearchSettings:
     """Drop beam nodes whose feasibility signature was already reached at least as well."""
     prune: bool = True
     """Drop children that cannot beat the best finished plan (exact; off only to measure it)."""
+    distinct_actions: bool = False
+    """Never extend a plan by an action already in it (no plan names an action twice)."""
 
     def __post_init__(self) -> None:
         for name in ("beam_width", "horizon", "max_batch", "transition_batch"):
@@ -60,7 +62,7 @@ class SearchSettings:
         t = self.accept_threshold
         if isinstance(t, bool) or not isinstance(t, (int, float, np.floating)) or not 0 <= t <= 1:
             raise InputError(f"search setting accept_threshold must be in [0, 1], got {t!r}")
-        for name in ("exhaustive", "dedupe", "prune"):
+        for name in ("exhaustive", "dedupe", "prune", "distinct_actions"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InputError(
                     f"search setting {name} must be true or false, got {getattr(self, name)!r}"
@@ -86,6 +88,7 @@ class SearchSettings:
             "exhaustive": bool(self.exhaustive),
             "dedupe": bool(self.dedupe),
             "prune": bool(self.prune),
+            "distinct_actions": bool(self.distinct_actions),
         }
 
 

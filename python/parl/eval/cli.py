@@ -41,6 +41,13 @@ DedupeOption = Annotated[
         help="merge beam nodes with the same feasibility signature [default: the bundle's]",
     ),
 ]
+DistinctOption = Annotated[
+    bool | None,
+    typer.Option(
+        "--distinct-actions/--no-distinct-actions",
+        help="no plan names an abstract action twice [default: the bundle's]",
+    ),
+]
 TransitionBatchOption = Annotated[
     int | None,
     typer.Option(
@@ -110,6 +117,7 @@ def run_command(
     transition_batch: TransitionBatchOption = None,
     threads: ThreadsOption = None,
     dedupe: DedupeOption = None,
+    distinct_actions: DistinctOption = None,
     reference: Annotated[
         bool, typer.Option(help="also run the numpy reference planner and compare plans")
     ] = False,
@@ -174,6 +182,7 @@ def run_command(
             "transition_batch": transition_batch,
             "accept_threshold": threshold,
             "dedupe": dedupe,
+            "distinct_actions": distinct_actions,
         }
         results = evaluate_bundle(
             bundle,
@@ -326,6 +335,7 @@ def sweep_command(
     revisit_mask: RevisitMaskOption = True,
     threads: ThreadsOption = None,
     dedupe: DedupeOption = None,
+    distinct_actions: DistinctOption = None,
     transition_batch: TransitionBatchOption = None,
     out: Annotated[Path | None, typer.Option(help="JSON file to append the rows to")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
@@ -344,6 +354,7 @@ def sweep_command(
         seed=VALIDATION_SEED if seed is None else seed,
         threads=threads,
         dedupe=dedupe,
+        distinct_actions=distinct_actions,
         transition_batch=transition_batch,
         replan=not open_loop,
         revisit_mask=revisit_mask,

@@ -33,6 +33,7 @@ def sweep(
     seed: int = VALIDATION_SEED,
     threads: int | None = None,
     dedupe: bool | None = None,
+    distinct_actions: bool | None = None,
     transition_batch: int | None = None,
     replan: bool = True,
     revisit_mask: bool = True,
@@ -40,7 +41,8 @@ def sweep(
 ) -> list[dict[str, Any]]:
     """One row per (beam, horizon, threshold): success rate and interval, shares, planning ms.
 
-    ``None`` (an axis, ``dedupe``, ``transition_batch``, ``threads``): the bundle's stored value.
+    ``None`` (an axis, ``dedupe``, ``distinct_actions``, ``transition_batch``, ``threads``): the
+    bundle's stored value.
     ``revisit_mask``: the closed loop's revisit masks (see :mod:`parl.planning.closed_loop`).
     """
     from parl.bundle import load_bundle
@@ -59,6 +61,7 @@ def sweep(
             horizon=horizon,
             accept_threshold=threshold,
             dedupe=dedupe,
+            distinct_actions=distinct_actions,
             transition_batch=transition_batch,
         )
         result = evaluate_setting(
@@ -90,7 +93,8 @@ def sweep(
 def sweep_markdown(rows: list[dict[str, Any]]) -> str:
     """The sweep as a Markdown table (rates with three decimals, 95% Wilson intervals)."""
     head = (
-        "| Setting | Beam | Horizon | Threshold | Dedupe | Tasks | Success | 95% CI | Failures"
+        "| Setting | Beam | Horizon | Threshold | Dedupe | Distinct | Tasks | Success | 95% CI"
+        " | Failures"
         " | Repeated-action first plans | Infeasible executed | Unaccepted plans"
         " | Plan ms median | p95 |"
     )
@@ -99,7 +103,8 @@ def sweep_markdown(rows: list[dict[str, Any]]) -> str:
         kinds = ", ".join(f"{k} {v}" for k, v in r["failure_kinds"].items() if v) or "–"
         lines.append(
             f"| {r['setting']} | {r['beam_width']} | {r['horizon']} | {r['accept_threshold']}"
-            f" | {'yes' if r['dedupe'] else 'no'} | {r['tasks']}"
+            f" | {'yes' if r['dedupe'] else 'no'}"
+            f" | {'yes' if r.get('distinct_actions') else 'no'} | {r['tasks']}"
             f" | {rate_text(r['success_rate'])} | {interval_text(r['success_ci'])} | {kinds}"
             f" | {rate_text(r['repeated_action_share'])} | {rate_text(r['infeasible_share'])}"
             f" | {rate_text(r['unaccepted_share'])}"

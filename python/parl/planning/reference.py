@@ -11,7 +11,8 @@ deeper plan can change that result, and drops the surviving children that score 
 finished plan (exact pruning, unless ``prune`` is off: none of their descendants can win). With
 ``dedupe``, a beam node whose feasibility signature (the scored actions above 0.5) was already
 reached at a score at least as high, by an earlier node in beam order or at a shallower depth, is
-dropped before its children and goal candidates are made. Feasibilities within :data:`ROUNDING`
+dropped before its children and goal candidates are made. With ``distinct_actions``, a child whose
+action is already on its node's path is never made. Feasibilities within :data:`ROUNDING`
 outside [0, 1] are clamped; NaN or anything further is an error.
 """
 
@@ -88,6 +89,7 @@ def reference_plan(
     exhaustive: bool = False,
     dedupe: bool = False,
     prune: bool = True,
+    distinct_actions: bool = False,
     feasibility_all: Callable[[np.ndarray, np.ndarray | None], np.ndarray] | None = None,
 ) -> ReferenceResult:
     """Plan from one root latent; ``goal[i]`` says whether action ``i`` satisfies the goal.
@@ -126,6 +128,8 @@ def reference_plan(
         for p, (b, a) in enumerate(pairs):
             f = np.float32(feas[p])
             if duplicate is not None and duplicate[b]:
+                continue
+            if distinct_actions and a in beam[b][1]:
                 continue
             score = min(beam[b][0], f)
             plan_actions, plan_scores = beam[b][1] + [a], beam[b][2] + [float(f)]

@@ -23,6 +23,7 @@ fn config() -> SearchConfig {
         exhaustive: true,
         dedupe: false,
         prune: true,
+        distinct_actions: false,
         memory_budget_mb: parl_core::DEFAULT_MEMORY_BUDGET_MB,
     }
 }

@@ -13,7 +13,8 @@
 //! With `prune` (and unless `exhaustive`), children scoring at most the best finished plan so far are dropped before
 //! they are rolled forward: no descendant of theirs can win, so plans are unchanged.
 //! With `dedupe`, beam nodes whose feasibility signature repeats one already reached at least as
-//! well are merged away. Feasibilities within `ROUNDING` outside [0, 1] are clamped; NaN or
+//! well are merged away. With `distinct_actions`, a child whose action is already on its path is
+//! never made: no plan names an action twice. Feasibilities within `ROUNDING` outside [0, 1] are clamped; NaN or
 //! anything further is a model error.
 
 use std::cmp::Ordering;
@@ -50,6 +51,10 @@ pub struct SearchConfig {
     /// Drop children that score at most the best finished plan before they are rolled forward
     /// (exact: plans are unchanged; off only to measure what it saves).
     pub prune: bool,
+    /// Never extend a node by an action already on its path, so that no plan names an action
+    /// twice (a property of the domain's actions, declared per bundle: in BabyAI an open door
+    /// stays open and a key is needed once, so no shortest plan repeats an action).
+    pub distinct_actions: bool,
     /// Most MiB a call may need by [`estimate_memory`]; a search estimated above it is refused
     /// before it allocates ([`DEFAULT_MEMORY_BUDGET_MB`] by default).
     pub memory_budget_mb: usize,
@@ -69,6 +74,7 @@ impl Default for SearchConfig {
             exhaustive: false,
             dedupe: false,
             prune: true,
+            distinct_actions: false,
             memory_budget_mb: DEFAULT_MEMORY_BUDGET_MB,
         }
     }
@@ -262,6 +268,23 @@ impl<'q> Search<'q> {
         dup
     }
 
+    /// For each beam slot, the actions on its path from the root.
+    fn beam_paths(&self) -> Vec<Vec<u32>> {
+        self.beam
+            .iter()
+            .map(|&leaf| {
+                let mut path = Vec::new();
+                let mut id = leaf;
+                while id != ROOT {
+                    let n = &self.nodes[id as usize];
+                    path.push(n.action);
+                    id = n.parent;
+                }
+                path
+            })
+            .collect()
+    }
+
     fn push(&mut self, node: Node) -> u32 {
         self.nodes.push(node);
         (self.nodes.len() - 1) as u32
@@ -405,11 +428,22 @@ pub fn plan_batch(
             } else {
                 Vec::new()
             };
+            let paths = if config.distinct_actions {
+                s.beam_paths()
+            } else {
+                Vec::new()
+            };
             let mut open: Vec<(f32, usize)> = Vec::new();
             for p in range {
                 let (pair, f) = (pairs[p], feas[p]);
                 if dup.get(pair.slot as usize).copied().unwrap_or(false) {
                     continue; // the same abstract state was reached before, at least as well
+                }
+                if paths
+                    .get(pair.slot as usize)
+                    .is_some_and(|path| path.contains(&pair.action))
+                {
+                    continue; // the action is already on this path
                 }
                 let score = s.beam_scores[pair.slot as usize].min(f);
                 if s.query.goal[pair.action as usize] {

@@ -576,3 +576,74 @@ fn a_search_over_the_memory_budget_is_refused_before_it_allocates() {
     );
     assert!(default < 1024.0 * 1024.0 * 1024.0, "{default}");
 }
+
+/// The goal's feasibility rises with every step taken before it (the latent counts them);
+/// action 0 always scores 0.95, every other non-goal action 0.1. A model that rewards doing
+/// action 0 again, as the learned models' repeated pick-ups do.
+struct RewardsRepeats {
+    goal: usize,
+    table: Vec<i64>,
+    k: usize,
+}
+
+impl parl_core::Model for RewardsRepeats {
+    fn latent_len(&self) -> usize {
+        1
+    }
+    fn feasibility(&self, b: &parl_core::PairBatch<'_>) -> parl_core::Result<Vec<f32>> {
+        let table = &self.table;
+        Ok((0..b.n)
+            .map(|i| {
+                let action = &b.actions[i * self.k..(i + 1) * self.k];
+                let is = |a: usize| table[a * self.k..(a + 1) * self.k] == *action;
+                if is(self.goal) {
+                    (0.3 * (1.0 + b.latents[i])).min(0.9)
+                } else if is(0) {
+                    0.95
+                } else {
+                    0.1
+                }
+            })
+            .collect())
+    }
+    fn transition(&self, b: &parl_core::PairBatch<'_>) -> parl_core::Result<Vec<f32>> {
+        Ok(b.latents[..b.n].iter().map(|c| c + 1.0).collect())
+    }
+}
+
+#[test]
+fn distinct_actions_never_names_an_action_twice() {
+    let schema = babyai_schema();
+    let goal_index = index(&schema, "open", &["blue", "door"]);
+    let model = RewardsRepeats {
+        goal: goal_index,
+        table: schema.token_table().to_vec(),
+        k: schema.max_tokens(),
+    };
+    let goal: Vec<bool> = (0..schema.num_actions()).map(|a| a == goal_index).collect();
+    let q = Query {
+        latent: &[0.0],
+        mask: &[],
+        goal: &goal,
+        exclude: &[],
+    };
+    let base = SearchConfig {
+        beam_width: 8,
+        horizon: 4,
+        accept_threshold: 0.99,
+        ..SearchConfig::default()
+    };
+    let repeats = plan(&model, schema.token_table(), &base, q).unwrap();
+    assert_eq!(repeats.actions, vec![0, 0, goal_index]);
+    assert!((repeats.score - 0.9).abs() < 1e-6);
+    for dedupe in [false, true] {
+        let distinct = SearchConfig {
+            distinct_actions: true,
+            dedupe,
+            ..base.clone()
+        };
+        let p = plan(&model, schema.token_table(), &distinct, q).unwrap();
+        assert_eq!(p.actions, vec![0, goal_index], "dedupe {dedupe}");
+        assert!((p.score - 0.6).abs() < 1e-6);
+    }
+}

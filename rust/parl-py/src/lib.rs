@@ -139,6 +139,7 @@ fn settings_from(settings: &Bound<'_, PyDict>) -> Result<SearchConfig, Error> {
         exhaustive: flag(settings, "exhaustive")?,
         dedupe: flag(settings, "dedupe")?,
         prune: flag(settings, "prune")?,
+        distinct_actions: flag(settings, "distinct_actions")?,
         memory_budget_mb: budget,
     })
 }
