@@ -14,8 +14,8 @@
 //! they are rolled forward: no descendant of theirs can win, so plans are unchanged.
 //! With `dedupe`, beam nodes whose feasibility signature repeats one already reached at least as
 //! well are merged away. With `distinct_actions`, a child whose action is already on its path is
-//! never made: no plan names an action twice. Feasibilities within `ROUNDING` outside [0, 1] are clamped; NaN or
-//! anything further is a model error.
+//! never made: no plan names an action twice. Feasibilities within `ROUNDING` outside [0, 1] are
+//! clamped; NaN or anything further is a model error.
 
 use std::cmp::Ordering;
 use std::collections::HashMap;
