@@ -78,8 +78,9 @@ def bundle_command(
     print(f"  search ({stored}): {json.dumps({**settings.as_dict(), 'threads': threads})}")
     supervision = b.manifest.get("supervision", {}).get("label", "not declared")
     print(f"  supervision: {supervision}")
-    members = b.manifest.get("training", {}).get("members")
-    if b.manifest.get("training", {}).get("architecture") == "ensemble" and members:
+    training = b.manifest.get("training", {})
+    members = training.get("members")
+    if training.get("architecture") == "ensemble" and members:
         print(f"  ensemble of {len(members)}: {', '.join(m.get('bundle', '?') for m in members)}")
         what = "parity against the members (max abs diff)"
     else:

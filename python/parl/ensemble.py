@@ -75,6 +75,7 @@ def _compose(members: list[Bundle], graph: str) -> onnx.ModelProto:
     """One graph of the ensemble from the members' graphs of that name (each read once), at the
     highest opset and IR version among them."""
     io = graph_io(None)[graph]
+    concatenated = graph in ("encoder", "transition")  # latents out; the others, probabilities
     sizes = [b.latent_shape[-1] for b in members]
     loaded = [onnx.load(str(b.graph_path(graph))) for b in members]
     opset = max(o.version for m in loaded for o in m.opset_import if o.domain in ("", "ai.onnx"))
@@ -108,14 +109,13 @@ def _compose(members: list[Bundle], graph: str) -> onnx.ModelProto:
         value_info.extend(model.graph.value_info)
         outputs.append(model.graph.output[0].name)
     out = io["outputs"][0]
-    if graph in ("encoder", "transition"):
-        nodes.append(helper.make_node("Concat", outputs, [out], axis=-1))
-    else:
-        nodes.append(helper.make_node("Mean", outputs, [out]))
     out_info = onnx.ValueInfoProto()
     out_info.CopyFrom(first.graph.output[0])
-    if graph in ("encoder", "transition"):
+    if concatenated:
+        nodes.append(helper.make_node("Concat", outputs, [out], axis=-1))
         out_info.type.tensor_type.shape.dim[-1].dim_value = sum(sizes)
+    else:
+        nodes.append(helper.make_node("Mean", outputs, [out]))
     inputs = []
     for name in io["inputs"]:
         info = onnx.ValueInfoProto()
