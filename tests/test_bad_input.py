@@ -78,6 +78,9 @@ def test_bad_search_settings(planner) -> None:
     for bad in (-0.1, 1.5, "0.9", None):
         with pytest.raises(InputError, match="accept_threshold must be in"):
             planner.plan(obs(planner), goal, accept_threshold=bad)
+    for bad in (-0.1, 1.5, True):
+        with pytest.raises(InputError, match="first_action_floor must be in"):
+            planner.plan(obs(planner), goal, first_action_floor=bad)
     with pytest.raises(InputError, match="dedupe must be true or false"):
         planner.plan(obs(planner), goal, dedupe="yes")
     with pytest.raises(InputError, match="distinct_actions must be true or false"):

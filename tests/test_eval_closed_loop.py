@@ -471,3 +471,34 @@ def test_the_abstract_state_ignores_only_which_way_the_agent_faces() -> None:
     carrying = obs.copy()
     carrying[..., 3] = 5
     assert abstract_state(carrying) != abstract_state(obs)
+
+
+def test_revisit_masks_yield_when_they_leave_no_plan() -> None:
+    """A source with two plans only, both masked at a revisited state: the loop plans again with
+    the failed actions masked alone and goes on, where it would have ended with no plan."""
+    env = make("key-door", **split_options("longer-steps", "test"))
+    env.reset(seed=SEED)
+    key = shortest_plan(env.unwrapped)[0]
+    box = AbstractAction.of("pick-up", ["red", "box"])
+
+    class TwoPlans:
+        schema = OracleSource().schema
+
+        def __init__(self) -> None:
+            self.calls: list[list[AbstractAction]] = []
+
+        def propose(self, env, observation, goal, exclude) -> Proposal:
+            self.calls.append(list(exclude))
+            for a in (key, box):
+                if a not in exclude:
+                    return Proposal((a,), (0.9,), 0.9, True, 0.001)
+            return Proposal(())
+
+    source = TwoPlans()
+    episode = run_episode(env, SEED, source, max_actions=8)
+    assert episode.end == "action limit" and len(episode.trace) == 8
+    lifted = [s for s in episode.trace if s.info.get("revisit_masks_lifted")]
+    assert lifted and all(s.action in (str(key), str(box)) for s in lifted)
+    # each lift is a request masking both, then one masking only what changed nothing
+    pairs = list(zip(source.calls, source.calls[1:], strict=False))
+    assert sum(set(a) == {key, box} and set(b) < set(a) for a, b in pairs) == len(lifted)

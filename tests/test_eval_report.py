@@ -231,7 +231,7 @@ def test_sweep_runs_on_validation_seeds(tmp_path: Path, babyai_bundle: Path) -> 
     assert res.exit_code == 0, res.output
     rows = json.loads(out.read_text())
     assert [r["beam_width"] for r in rows] == [2, 4] and all(r["tasks"] == 2 for r in rows)
-    assert "| key-door | 4 | 8 | 0.5 | no | no | 2 |" in res.output
+    assert "| key-door | 4 | 8 | 0.5 | no | no | 0.0 | 2 |" in res.output
     assert all(r["success_ci"][0] <= r["success_rate"] <= r["success_ci"][1] for r in rows)
     assert all(r["revisit_mask"] for r in rows)  # the closed loop's default
     res = runner.invoke(app, [*args, "--tasks", "2", "--out", str(out), "--no-revisit-mask"])
@@ -240,4 +240,8 @@ def test_sweep_runs_on_validation_seeds(tmp_path: Path, babyai_bundle: Path) -> 
     res = runner.invoke(app, [*args, "--tasks", "2", "--out", str(out), "--distinct-actions"])
     assert res.exit_code == 0, res.output
     assert [r["distinct_actions"] for r in json.loads(out.read_text())][-3:] == [False, True, True]
-    assert "| key-door | 4 | 8 | 0.5 | no | yes | 2 |" in res.output
+    assert "| key-door | 4 | 8 | 0.5 | no | yes | 0.0 | 2 |" in res.output
+    res = runner.invoke(app, [*args[:-2], "--floors", "0,0.3", "--tasks", "2", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert [r["first_action_floor"] for r in json.loads(out.read_text())][-2:] == [0.0, 0.3]
+    assert "| key-door | 16 | 8 | 0.5 | no | no | 0.3 | 2 |" in res.output

@@ -62,6 +62,7 @@ def test_rust_matches_the_reference_on_50_roots(kind, fixture_bundles) -> None:
             "dedupe": bool(i % 3 == 0),
             "prune": bool(i % 5),
             "distinct_actions": bool(i % 4 == 1),
+            "first_action_floor": float(rng.choice([0.0, 0.0, 0.3, 0.6])),
         }
         mask = None if masks is None else masks[i]
         ours = planner.plan(obs[i], goal, mask=mask, **settings)
@@ -79,7 +80,8 @@ def test_rust_matches_the_reference_on_50_roots(kind, fixture_bundles) -> None:
 def test_dedupe_matches_the_reference_on_real_states_and_merges_nodes() -> None:
     """On the trained default bundle many feasible pick-ups lead to the same abstract state, so
     merged nodes occur; the Rust search and the reference still choose identical plans, with and
-    without ``distinct_actions`` (which then leaves no plan naming an action twice)."""
+    without ``distinct_actions`` (which then leaves no plan naming an action twice) and a
+    first-action floor (no plan then starts below it)."""
     from parl.envs.babyai import goal_action, make
     from parl.models.shipped import DEFAULT_MODEL, resolve_bundle
 
@@ -93,14 +95,14 @@ def test_dedupe_matches_the_reference_on_real_states_and_merges_nodes() -> None:
         obs = env.unwrapped.last_obs.astype(np.float32)
         goal = goal_action(env.unwrapped)
         latent = model.encode(obs[None])[0]
-        for beam, distinct in itertools.product((2, 8), (False, True)):
+        for beam, distinct, floor in itertools.product((2, 8), (False, True), (0.0, 0.9)):
             settings = {"beam_width": beam, "horizon": 8, "max_batch": 256}
             settings.update(accept_threshold=0.99, exhaustive=False, dedupe=True)
-            ours = planner.plan(obs, goal, distinct_actions=distinct, **settings)
-            ref = reference_for(
-                bundle, model, latent, None, goal, distinct_actions=distinct, **settings
-            )
-            assert list(ours.indices) == ref.actions, (seed, beam, distinct)
+            settings.update(distinct_actions=distinct, first_action_floor=floor)
+            ours = planner.plan(obs, goal, **settings)
+            ref = reference_for(bundle, model, latent, None, goal, **settings)
+            assert list(ours.indices) == ref.actions, (seed, beam, distinct, floor)
+            assert not ours.found or ours.scores[0] >= floor
             np.testing.assert_allclose(ours.scores, ref.scores, atol=1e-5)
             repeats = len(set(ours.indices)) < len(ours.indices)
             assert not (distinct and repeats)

@@ -19,6 +19,7 @@ class _Settings(TypedDict):
     dedupe: bool
     prune: bool
     distinct_actions: bool
+    first_action_floor: float
     memory_budget_mb: NotRequired[int]  # DEFAULT_MEMORY_BUDGET_MB when absent
 
 def init_runtime(library: str) -> None:

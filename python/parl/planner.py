@@ -51,6 +51,8 @@ class SearchSettings:
     """Drop children that cannot beat the best finished plan (exact; off only to measure it)."""
     distinct_actions: bool = False
     """Never extend a plan by an action already in it (no plan names an action twice)."""
+    first_action_floor: float = 0.0
+    """No plan starts with an action scoring below this at the observed state (0: off)."""
 
     def __post_init__(self) -> None:
         for name in ("beam_width", "horizon", "max_batch", "transition_batch"):
@@ -59,9 +61,14 @@ class SearchSettings:
                 raise InputError(
                     f"search setting {name} must be an integer of at least 1, got {value!r}"
                 )
-        t = self.accept_threshold
-        if isinstance(t, bool) or not isinstance(t, (int, float, np.floating)) or not 0 <= t <= 1:
-            raise InputError(f"search setting accept_threshold must be in [0, 1], got {t!r}")
+        for name in ("accept_threshold", "first_action_floor"):
+            t = getattr(self, name)
+            if (
+                isinstance(t, bool)
+                or not isinstance(t, (int, float, np.floating))
+                or not 0 <= t <= 1
+            ):
+                raise InputError(f"search setting {name} must be in [0, 1], got {t!r}")
         for name in ("exhaustive", "dedupe", "prune", "distinct_actions"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InputError(
@@ -89,6 +96,7 @@ class SearchSettings:
             "dedupe": bool(self.dedupe),
             "prune": bool(self.prune),
             "distinct_actions": bool(self.distinct_actions),
+            "first_action_floor": float(self.first_action_floor),
         }
 
 

@@ -48,6 +48,13 @@ DistinctOption = Annotated[
         help="no plan names an abstract action twice [default: the bundle's]",
     ),
 ]
+FloorOption = Annotated[
+    float | None,
+    typer.Option(
+        help="no plan starts with an action scoring below this at the observed state"
+        " [default: the bundle's]"
+    ),
+]
 TransitionBatchOption = Annotated[
     int | None,
     typer.Option(
@@ -118,6 +125,7 @@ def run_command(
     threads: ThreadsOption = None,
     dedupe: DedupeOption = None,
     distinct_actions: DistinctOption = None,
+    first_action_floor: FloorOption = None,
     reference: Annotated[
         bool, typer.Option(help="also run the numpy reference planner and compare plans")
     ] = False,
@@ -183,6 +191,7 @@ def run_command(
             "accept_threshold": threshold,
             "dedupe": dedupe,
             "distinct_actions": distinct_actions,
+            "first_action_floor": first_action_floor,
         }
         results = evaluate_bundle(
             bundle,
@@ -329,6 +338,10 @@ def sweep_command(
         str | None,
         typer.Option(help="accept thresholds, comma-separated [default: the bundle's]"),
     ] = None,
+    floors: Annotated[
+        str | None,
+        typer.Option(help="first-action floors, comma-separated [default: the bundle's]"),
+    ] = None,
     tasks: Annotated[int, typer.Option(help="validation tasks per point")] = 50,
     seed: Annotated[int | None, typer.Option(help="first validation seed")] = None,
     open_loop: OpenLoopOption = False,
@@ -350,6 +363,7 @@ def sweep_command(
         beams=_numbers(beams, int),
         horizons=_numbers(horizons, int),
         thresholds=_numbers(thresholds, float),
+        floors=_numbers(floors, float),
         num_tasks=tasks,
         seed=VALIDATION_SEED if seed is None else seed,
         threads=threads,

@@ -93,6 +93,7 @@ def _search(r: dict[str, Any]) -> str:
         f"beam {q['beam_width']}, horizon {q['horizon']}, threshold {q['accept_threshold']}"
         + (", dedupe" if q.get("dedupe") else "")
         + (", distinct actions" if q.get("distinct_actions") else "")
+        + (f", first-action floor {q['first_action_floor']}" if q.get("first_action_floor") else "")
         + (f", {q['threads']} threads" if q.get("threads", 1) > 1 else "")
         + (
             f", transition batch {q['transition_batch']}"

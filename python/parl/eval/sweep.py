@@ -29,6 +29,7 @@ def sweep(
     beams: list[int] | None = None,
     horizons: list[int] | None = None,
     thresholds: list[float] | None = None,
+    floors: list[float] | None = None,
     num_tasks: int = 50,
     seed: int = VALIDATION_SEED,
     threads: int | None = None,
@@ -39,7 +40,8 @@ def sweep(
     revisit_mask: bool = True,
     progress: bool = True,
 ) -> list[dict[str, Any]]:
-    """One row per (beam, horizon, threshold): success rate and interval, shares, planning ms.
+    """One row per (beam, horizon, threshold, first-action floor): success rate and interval,
+    shares, planning ms.
 
     ``None`` (an axis, ``dedupe``, ``distinct_actions``, ``transition_batch``, ``threads``): the
     bundle's stored value.
@@ -52,14 +54,15 @@ def sweep(
     check_disjoint(load_bundle(bundle_dir).manifest, task_seeds(num_tasks, seed))
     planner = open_planner(bundle_dir, threads)
     rows = []
-    for beam, horizon, threshold in itertools.product(
-        beams or [None], horizons or [None], thresholds or [None]
+    for beam, horizon, threshold, floor in itertools.product(
+        beams or [None], horizons or [None], thresholds or [None], floors or [None]
     ):
         search = search_settings(
             planner,
             beam_width=beam,
             horizon=horizon,
             accept_threshold=threshold,
+            first_action_floor=floor,
             dedupe=dedupe,
             distinct_actions=distinct_actions,
             transition_batch=transition_batch,
@@ -93,8 +96,8 @@ def sweep(
 def sweep_markdown(rows: list[dict[str, Any]]) -> str:
     """The sweep as a Markdown table (rates with three decimals, 95% Wilson intervals)."""
     head = (
-        "| Setting | Beam | Horizon | Threshold | Dedupe | Distinct | Tasks | Success | 95% CI"
-        " | Failures"
+        "| Setting | Beam | Horizon | Threshold | Dedupe | Distinct | Floor | Tasks | Success"
+        " | 95% CI | Failures"
         " | Repeated-action first plans | Infeasible executed | Unaccepted plans"
         " | Plan ms median | p95 |"
     )
@@ -104,7 +107,8 @@ def sweep_markdown(rows: list[dict[str, Any]]) -> str:
         lines.append(
             f"| {r['setting']} | {r['beam_width']} | {r['horizon']} | {r['accept_threshold']}"
             f" | {'yes' if r['dedupe'] else 'no'}"
-            f" | {'yes' if r['distinct_actions'] else 'no'} | {r['tasks']}"
+            f" | {'yes' if r['distinct_actions'] else 'no'}"
+            f" | {r.get('first_action_floor', 0.0)} | {r['tasks']}"
             f" | {rate_text(r['success_rate'])} | {interval_text(r['success_ci'])} | {kinds}"
             f" | {rate_text(r['repeated_action_share'])} | {rate_text(r['infeasible_share'])}"
             f" | {rate_text(r['unaccepted_share'])}"

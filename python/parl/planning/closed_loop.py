@@ -14,6 +14,11 @@ did there and the episode cycles (``(pick-up key) (pick-up ball) (pick-up key) .
 action limit; on the first 100 validation tasks, 57 of the shipped Two-Corridors model's 58
 failed episodes repeated an action pair at least 3 times.
 
+The revisit masks yield when they leave no plan: the search runs again with the failed actions
+masked alone, and the episode goes on (an action done before here, rather than none). With a
+first-action floor (a search setting) the masks often leave none: on the first 300 validation
+tasks of Two-Corridors at floor 0.05, 294 successes with this rule against 293 without it.
+
 **Open loop** (``replan=False``, the paper's "without replanning" ablation): the first plan is
 executed action after action with the oracle controller, no replanning and no masks; the episode
 ends when the plan ends (``"plan ended"``), an action fails (``"action failed"``) or the mission
@@ -336,6 +341,14 @@ def episode_steps(
             if state is not None:
                 masked += [a for a in tried.get(state, []) if a not in exclude]
             proposal = yield Request(env, before.astype("float32"), goal, tuple(masked))
+            if not proposal.found and len(masked) > len(exclude):  # revisit masks yield
+                first = proposal
+                proposal = yield Request(env, before.astype("float32"), goal, tuple(exclude))
+                proposal = replace(
+                    proposal,
+                    seconds=first.seconds + proposal.seconds,
+                    info={**proposal.info, "revisit_masks_lifted": True},
+                )
         else:
             rest = proposal.actions[1:]
             proposal = replace(proposal, actions=rest, scores=proposal.scores[1:], seconds=0.0)

@@ -12,7 +12,8 @@ finished plan (exact pruning, unless ``prune`` is off: none of their descendants
 ``dedupe``, a beam node whose feasibility signature (the scored actions above 0.5) was already
 reached at a score at least as high, by an earlier node in beam order or at a shallower depth, is
 dropped before its children and goal candidates are made. With ``distinct_actions``, a child whose
-action is already on its node's path is never made. Feasibilities within :data:`ROUNDING`
+action is already on its node's path is never made; with ``first_action_floor``, neither is a first
+action scoring below it. Feasibilities within :data:`ROUNDING`
 outside [0, 1] are clamped; NaN or anything further is an error.
 """
 
@@ -90,6 +91,7 @@ def reference_plan(
     dedupe: bool = False,
     prune: bool = True,
     distinct_actions: bool = False,
+    first_action_floor: float = 0.0,
     feasibility_all: Callable[[np.ndarray, np.ndarray | None], np.ndarray] | None = None,
 ) -> ReferenceResult:
     """Plan from one root latent; ``goal[i]`` says whether action ``i`` satisfies the goal.
@@ -130,6 +132,8 @@ def reference_plan(
             if duplicate is not None and duplicate[b]:
                 continue
             if distinct_actions and a in beam[b][1]:
+                continue
+            if depth == 1 and f < np.float32(first_action_floor):
                 continue
             score = min(beam[b][0], f)
             plan_actions, plan_scores = beam[b][1] + [a], beam[b][2] + [float(f)]

@@ -24,6 +24,7 @@ fn config() -> SearchConfig {
         dedupe: false,
         prune: true,
         distinct_actions: false,
+        first_action_floor: 0.0,
         memory_budget_mb: parl_core::DEFAULT_MEMORY_BUDGET_MB,
     }
 }

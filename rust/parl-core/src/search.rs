@@ -14,7 +14,9 @@
 //! they are rolled forward: no descendant of theirs can win, so plans are unchanged.
 //! With `dedupe`, beam nodes whose feasibility signature repeats one already reached at least as
 //! well are merged away. With `distinct_actions`, a child whose action is already on its path is
-//! never made: no plan names an action twice. Feasibilities within `ROUNDING` outside [0, 1] are
+//! never made: no plan names an action twice. With `first_action_floor`, a first action scoring
+//! below it is no child: the action executed next is rated at the observed state, later ones in
+//! imagined latents. Feasibilities within `ROUNDING` outside [0, 1] are
 //! clamped; NaN or anything further is a model error.
 
 use std::cmp::Ordering;
@@ -55,6 +57,10 @@ pub struct SearchConfig {
     /// twice (a property of the domain's actions, declared per bundle: in BabyAI an open door
     /// stays open and a key is needed once, so no shortest plan repeats an action).
     pub distinct_actions: bool,
+    /// A first action scoring below this is neither extended nor a plan: the action executed
+    /// next must be one the model, at the observed state, does not hold infeasible (later
+    /// steps are scored in imagined latents and are not floored). 0 turns it off.
+    pub first_action_floor: f32,
     /// Most MiB a call may need by [`estimate_memory`]; a search estimated above it is refused
     /// before it allocates ([`DEFAULT_MEMORY_BUDGET_MB`] by default).
     pub memory_budget_mb: usize,
@@ -75,6 +81,7 @@ impl Default for SearchConfig {
             dedupe: false,
             prune: true,
             distinct_actions: false,
+            first_action_floor: 0.0,
             memory_budget_mb: DEFAULT_MEMORY_BUDGET_MB,
         }
     }
@@ -101,6 +108,12 @@ impl SearchConfig {
             return Err(Error::Input(format!(
                 "accept_threshold must be in [0, 1], got {}",
                 self.accept_threshold
+            )));
+        }
+        if !(0.0..=1.0).contains(&self.first_action_floor) {
+            return Err(Error::Input(format!(
+                "first_action_floor must be in [0, 1], got {}",
+                self.first_action_floor
             )));
         }
         if self.memory_budget_mb == 0 {
@@ -444,6 +457,9 @@ pub fn plan_batch(
                     .is_some_and(|path| path.contains(&pair.action))
                 {
                     continue; // the action is already on this path
+                }
+                if depth == 1 && f < config.first_action_floor {
+                    continue; // held infeasible at the observed state
                 }
                 let score = s.beam_scores[pair.slot as usize].min(f);
                 if s.query.goal[pair.action as usize] {

@@ -647,3 +647,46 @@ fn distinct_actions_never_names_an_action_twice() {
         assert!((p.score - 0.6).abs() < 1e-6);
     }
 }
+
+#[test]
+fn first_action_floor_bounds_only_the_first_action() {
+    let schema = babyai_schema();
+    let goal_index = index(&schema, "open", &["blue", "door"]);
+    let model = RewardsRepeats {
+        goal: goal_index,
+        table: schema.token_table().to_vec(),
+        k: schema.max_tokens(),
+    };
+    let goal: Vec<bool> = (0..schema.num_actions()).map(|a| a == goal_index).collect();
+    let q = Query {
+        latent: &[0.0],
+        mask: &[],
+        goal: &goal,
+        exclude: &[],
+    };
+    let with = |floor: f32| SearchConfig {
+        beam_width: 8,
+        horizon: 4,
+        accept_threshold: 0.2,
+        distinct_actions: true,
+        first_action_floor: floor,
+        ..SearchConfig::default()
+    };
+    // The goal scores 0.3 at the root: accepted alone, unless the floor is above it.
+    let direct = plan(&model, schema.token_table(), &with(0.0), q).unwrap();
+    assert_eq!(direct.actions, vec![goal_index]);
+    // Only action 0 (0.95) clears 0.5 or 0.7 at the root; the goal after it scores 0.6, under
+    // 0.7, and is kept: later steps are not floored.
+    for floor in [0.5, 0.7] {
+        let p = plan(&model, schema.token_table(), &with(floor), q).unwrap();
+        assert_eq!(p.actions, vec![0, goal_index], "floor {floor}");
+        assert!((p.score - 0.6).abs() < 1e-6);
+    }
+    // Above every first action: no plan.
+    let none = plan(&model, schema.token_table(), &with(0.96), q).unwrap();
+    assert!(none.actions.is_empty());
+    assert!(matches!(
+        plan(&model, schema.token_table(), &with(1.5), q),
+        Err(Error::Input(msg)) if msg.contains("first_action_floor")
+    ));
+}

@@ -120,6 +120,16 @@ fn settings_from(settings: &Bound<'_, PyDict>) -> Result<SearchConfig, Error> {
         .and_then(|v| v.extract::<f64>().ok())
         .filter(|t| (0.0..=1.0).contains(t))
         .ok_or_else(|| Error::Input("search setting accept_threshold must be in [0, 1]".into()))?;
+    let floor = settings
+        .get_item("first_action_floor")
+        .ok()
+        .flatten()
+        .filter(|v| !v.is_instance_of::<pyo3::types::PyBool>())
+        .and_then(|v| v.extract::<f64>().ok())
+        .filter(|t| (0.0..=1.0).contains(t))
+        .ok_or_else(|| {
+            Error::Input("search setting first_action_floor must be in [0, 1]".into())
+        })?;
     let budget = if settings
         .get_item("memory_budget_mb")
         .ok()
@@ -140,6 +150,7 @@ fn settings_from(settings: &Bound<'_, PyDict>) -> Result<SearchConfig, Error> {
         dedupe: flag(settings, "dedupe")?,
         prune: flag(settings, "prune")?,
         distinct_actions: flag(settings, "distinct_actions")?,
+        first_action_floor: floor as f32,
         memory_budget_mb: budget,
     })
 }
