@@ -405,36 +405,40 @@ def test_many_envs_side_by_side_give_the_one_by_one_episodes(open_loop) -> None:
         evaluate_setting("key-door", OracleSource(), num_tasks=1, progress=False, envs=2)
 
 
+class KeyOrBox:
+    """On Key-Door's first test task: picks up the key, else the red box (whichever is not
+    masked), else asks the oracle (or, without ``oracle``, proposes nothing); records each
+    request's abstract state and masks."""
+
+    schema = OracleSource().schema
+
+    def __init__(self, oracle: bool = True) -> None:
+        self.env = make("key-door", **split_options("longer-steps", "test"))
+        self.env.reset(seed=SEED)
+        self.key = shortest_plan(self.env.unwrapped)[0]
+        self.box = AbstractAction.of("pick-up", ["red", "box"])
+        self.oracle = oracle
+        self.calls: list[tuple[bytes, list[AbstractAction]]] = []
+
+    def propose(self, env, observation, goal, exclude) -> Proposal:
+        from parl.planning.closed_loop import abstract_state
+
+        self.calls.append((abstract_state(observation), list(exclude)))
+        for a in (self.key, self.box):
+            if a not in exclude:
+                return Proposal((a,), (0.9,), 0.9, True, 0.001)
+        return OracleSource().propose(env, observation, goal, []) if self.oracle else Proposal(())
+
+
 def test_a_revisited_state_masks_what_was_done_there_before() -> None:
     """With revisit masks (the default) every plan request at a state the episode came back to
     masks the actions executed from it before; without them, nothing but failed actions is
     masked, and a source that cycles between two pick-ups cycles."""
-    from parl.planning.closed_loop import abstract_state
 
-    env = make("key-door", **split_options("longer-steps", "test"))
-    env.reset(seed=SEED)
-    key = shortest_plan(env.unwrapped)[0]
-    box = AbstractAction.of("pick-up", ["red", "box"])
-
-    class Cycle:
-        """Picks up the key, else the box (whichever is not masked), else asks the oracle."""
-
-        schema = OracleSource().schema
-
-        def __init__(self) -> None:
-            self.calls: list[tuple[bytes, list[AbstractAction]]] = []
-
-        def propose(self, env, observation, goal, exclude) -> Proposal:
-            self.calls.append((abstract_state(observation), list(exclude)))
-            for a in (key, box):
-                if a not in exclude:
-                    return Proposal((a,), (0.9,), 0.9, True, 0.001)
-            return OracleSource().propose(env, observation, goal, [])
-
-    def run(revisit: bool | None) -> tuple[Cycle, list[str]]:
-        source = Cycle()
+    def run(revisit: bool | None) -> tuple[KeyOrBox, list[str]]:
+        source = KeyOrBox()
         flag = {} if revisit is None else {"revisit_mask": revisit}
-        episode = run_episode(env, SEED, source, max_actions=12, **flag)
+        episode = run_episode(source.env, SEED, source, max_actions=12, **flag)
         return source, [s.action for s in episode.trace]
 
     source, actions = run(True)
@@ -446,7 +450,7 @@ def test_a_revisited_state_masks_what_was_done_there_before() -> None:
         revisits += bool(before)
     assert revisits >= 2 and "(open red door)" in actions  # the oracle took over at a revisit
     source, actions = run(False)
-    assert set(actions) == {str(key), str(box)}  # it only cycles
+    assert set(actions) == {str(source.key), str(source.box)}  # it only cycles
     assert any(
         source.calls[j][0] == state and not exclude
         for i, (state, exclude) in enumerate(source.calls)
@@ -476,29 +480,13 @@ def test_the_abstract_state_ignores_only_which_way_the_agent_faces() -> None:
 def test_revisit_masks_yield_when_they_leave_no_plan() -> None:
     """A source with two plans only, both masked at a revisited state: the loop plans again with
     the failed actions masked alone and goes on, where it would have ended with no plan."""
-    env = make("key-door", **split_options("longer-steps", "test"))
-    env.reset(seed=SEED)
-    key = shortest_plan(env.unwrapped)[0]
-    box = AbstractAction.of("pick-up", ["red", "box"])
-
-    class TwoPlans:
-        schema = OracleSource().schema
-
-        def __init__(self) -> None:
-            self.calls: list[list[AbstractAction]] = []
-
-        def propose(self, env, observation, goal, exclude) -> Proposal:
-            self.calls.append(list(exclude))
-            for a in (key, box):
-                if a not in exclude:
-                    return Proposal((a,), (0.9,), 0.9, True, 0.001)
-            return Proposal(())
-
-    source = TwoPlans()
-    episode = run_episode(env, SEED, source, max_actions=8)
+    source = KeyOrBox(oracle=False)
+    key, box = source.key, source.box
+    episode = run_episode(source.env, SEED, source, max_actions=8)
     assert episode.end == "action limit" and len(episode.trace) == 8
     lifted = [s for s in episode.trace if s.info.get("revisit_masks_lifted")]
     assert lifted and all(s.action in (str(key), str(box)) for s in lifted)
     # each lift is a request masking both, then one masking only what changed nothing
-    pairs = list(zip(source.calls, source.calls[1:], strict=False))
+    masks = [exclude for _, exclude in source.calls]
+    pairs = list(zip(masks, masks[1:], strict=False))
     assert sum(set(a) == {key, box} and set(b) < set(a) for a, b in pairs) == len(lifted)

@@ -611,15 +611,21 @@ impl parl_core::Model for RewardsRepeats {
     }
 }
 
-#[test]
-fn distinct_actions_never_names_an_action_twice() {
+/// The schema, a [`RewardsRepeats`] model whose goal is `(open blue door)`, and the goal's index.
+fn repeats_model() -> (ActionSchema, RewardsRepeats, usize) {
     let schema = babyai_schema();
-    let goal_index = index(&schema, "open", &["blue", "door"]);
+    let goal = index(&schema, "open", &["blue", "door"]);
     let model = RewardsRepeats {
-        goal: goal_index,
+        goal,
         table: schema.token_table().to_vec(),
         k: schema.max_tokens(),
     };
+    (schema, model, goal)
+}
+
+#[test]
+fn distinct_actions_never_names_an_action_twice() {
+    let (schema, model, goal_index) = repeats_model();
     let goal: Vec<bool> = (0..schema.num_actions()).map(|a| a == goal_index).collect();
     let q = Query {
         latent: &[0.0],
@@ -650,13 +656,7 @@ fn distinct_actions_never_names_an_action_twice() {
 
 #[test]
 fn first_action_floor_bounds_only_the_first_action() {
-    let schema = babyai_schema();
-    let goal_index = index(&schema, "open", &["blue", "door"]);
-    let model = RewardsRepeats {
-        goal: goal_index,
-        table: schema.token_table().to_vec(),
-        k: schema.max_tokens(),
-    };
+    let (schema, model, goal_index) = repeats_model();
     let goal: Vec<bool> = (0..schema.num_actions()).map(|a| a == goal_index).collect();
     let q = Query {
         latent: &[0.0],

@@ -109,27 +109,22 @@ fn flag(settings: &Bound<'_, PyDict>, name: &str) -> Result<bool, Error> {
         .map_err(|_| Error::Input(format!("search setting {name} must be true or false")))
 }
 
+/// A setting that must be a number in [0, 1] (not a bool), else an input error naming it.
+fn unit(settings: &Bound<'_, PyDict>, name: &str) -> Result<f32, Error> {
+    settings
+        .get_item(name)
+        .ok()
+        .flatten()
+        .filter(|v| !v.is_instance_of::<pyo3::types::PyBool>())
+        .and_then(|v| v.extract::<f64>().ok())
+        .filter(|t| (0.0..=1.0).contains(t))
+        .map(|t| t as f32)
+        .ok_or_else(|| Error::Input(format!("search setting {name} must be in [0, 1]")))
+}
+
 /// The search settings of one call, from a dict of every field (`memory_budget_mb` optional),
 /// each checked with an input error naming the field.
 fn settings_from(settings: &Bound<'_, PyDict>) -> Result<SearchConfig, Error> {
-    let threshold = settings
-        .get_item("accept_threshold")
-        .ok()
-        .flatten()
-        .filter(|v| !v.is_instance_of::<pyo3::types::PyBool>())
-        .and_then(|v| v.extract::<f64>().ok())
-        .filter(|t| (0.0..=1.0).contains(t))
-        .ok_or_else(|| Error::Input("search setting accept_threshold must be in [0, 1]".into()))?;
-    let floor = settings
-        .get_item("first_action_floor")
-        .ok()
-        .flatten()
-        .filter(|v| !v.is_instance_of::<pyo3::types::PyBool>())
-        .and_then(|v| v.extract::<f64>().ok())
-        .filter(|t| (0.0..=1.0).contains(t))
-        .ok_or_else(|| {
-            Error::Input("search setting first_action_floor must be in [0, 1]".into())
-        })?;
     let budget = if settings
         .get_item("memory_budget_mb")
         .ok()
@@ -145,12 +140,12 @@ fn settings_from(settings: &Bound<'_, PyDict>) -> Result<SearchConfig, Error> {
         horizon: count(settings, "horizon", 1)?,
         max_batch: count(settings, "max_batch", 1)?,
         transition_batch: count(settings, "transition_batch", 1)?,
-        accept_threshold: threshold as f32,
+        accept_threshold: unit(settings, "accept_threshold")?,
         exhaustive: flag(settings, "exhaustive")?,
         dedupe: flag(settings, "dedupe")?,
         prune: flag(settings, "prune")?,
         distinct_actions: flag(settings, "distinct_actions")?,
-        first_action_floor: floor as f32,
+        first_action_floor: unit(settings, "first_action_floor")?,
         memory_budget_mb: budget,
     })
 }
