@@ -611,8 +611,17 @@ impl parl_core::Model for RewardsRepeats {
     }
 }
 
-/// The schema, a [`RewardsRepeats`] model whose goal is `(open blue door)`, and the goal's index.
-fn repeats_model() -> (ActionSchema, RewardsRepeats, usize) {
+/// A root at latent 0 with no mask, no goal and nothing excluded.
+const ROOT: Query<'static> = Query {
+    latent: &[0.0],
+    mask: &[],
+    goal: &[],
+    exclude: &[],
+};
+
+/// The schema, a [`RewardsRepeats`] model whose goal is `(open blue door)`, the goal's index and
+/// its goal mask.
+fn repeats_model() -> (ActionSchema, RewardsRepeats, usize, Vec<bool>) {
     let schema = babyai_schema();
     let goal = index(&schema, "open", &["blue", "door"]);
     let model = RewardsRepeats {
@@ -620,18 +629,16 @@ fn repeats_model() -> (ActionSchema, RewardsRepeats, usize) {
         table: schema.token_table().to_vec(),
         k: schema.max_tokens(),
     };
-    (schema, model, goal)
+    let mask = (0..schema.num_actions()).map(|a| a == goal).collect();
+    (schema, model, goal, mask)
 }
 
 #[test]
 fn distinct_actions_never_names_an_action_twice() {
-    let (schema, model, goal_index) = repeats_model();
-    let goal: Vec<bool> = (0..schema.num_actions()).map(|a| a == goal_index).collect();
+    let (schema, model, goal_index, goal) = repeats_model();
     let q = Query {
-        latent: &[0.0],
-        mask: &[],
         goal: &goal,
-        exclude: &[],
+        ..ROOT
     };
     let base = SearchConfig {
         beam_width: 8,
@@ -656,13 +663,10 @@ fn distinct_actions_never_names_an_action_twice() {
 
 #[test]
 fn first_action_floor_bounds_only_the_first_action() {
-    let (schema, model, goal_index) = repeats_model();
-    let goal: Vec<bool> = (0..schema.num_actions()).map(|a| a == goal_index).collect();
+    let (schema, model, goal_index, goal) = repeats_model();
     let q = Query {
-        latent: &[0.0],
-        mask: &[],
         goal: &goal,
-        exclude: &[],
+        ..ROOT
     };
     let with = |floor: f32| SearchConfig {
         beam_width: 8,
