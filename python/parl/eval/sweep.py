@@ -108,7 +108,7 @@ def sweep_markdown(rows: list[dict[str, Any]]) -> str:
             f"| {r['setting']} | {r['beam_width']} | {r['horizon']} | {r['accept_threshold']}"
             f" | {'yes' if r['dedupe'] else 'no'}"
             f" | {'yes' if r['distinct_actions'] else 'no'}"
-            f" | {r.get('first_action_floor', 0.0)} | {r['tasks']}"
+            f" | {r['first_action_floor']} | {r['tasks']}"
             f" | {rate_text(r['success_rate'])} | {interval_text(r['success_ci'])} | {kinds}"
             f" | {rate_text(r['repeated_action_share'])} | {rate_text(r['infeasible_share'])}"
             f" | {rate_text(r['unaccepted_share'])}"

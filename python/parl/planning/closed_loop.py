@@ -340,10 +340,11 @@ def episode_steps(
             masked = [*exclude]
             if state is not None:
                 masked += [a for a in tried.get(state, []) if a not in exclude]
-            proposal = yield Request(env, before.astype("float32"), goal, tuple(masked))
+            observation = before.astype("float32")
+            proposal = yield Request(env, observation, goal, tuple(masked))
             if not proposal.found and len(masked) > len(exclude):  # revisit masks yield
                 first = proposal
-                proposal = yield Request(env, before.astype("float32"), goal, tuple(exclude))
+                proposal = yield Request(env, observation, goal, tuple(exclude))
                 proposal = replace(
                     proposal,
                     seconds=first.seconds + proposal.seconds,

@@ -16,8 +16,8 @@
 //! well are merged away. With `distinct_actions`, a child whose action is already on its path is
 //! never made: no plan names an action twice. With `first_action_floor`, a first action scoring
 //! below it is no child: the action executed next is rated at the observed state, later ones in
-//! imagined latents. Feasibilities within `ROUNDING` outside [0, 1] are
-//! clamped; NaN or anything further is a model error.
+//! imagined latents. Feasibilities within `ROUNDING` outside [0, 1] are clamped; NaN or anything
+//! further is a model error.
 
 use std::cmp::Ordering;
 use std::collections::HashMap;
@@ -104,17 +104,15 @@ impl SearchConfig {
                 "transition_batch must be at least 1, got 0".into(),
             ));
         }
-        if !(0.0..=1.0).contains(&self.accept_threshold) {
-            return Err(Error::Input(format!(
-                "accept_threshold must be in [0, 1], got {}",
-                self.accept_threshold
-            )));
-        }
-        if !(0.0..=1.0).contains(&self.first_action_floor) {
-            return Err(Error::Input(format!(
-                "first_action_floor must be in [0, 1], got {}",
-                self.first_action_floor
-            )));
+        for (name, value) in [
+            ("accept_threshold", self.accept_threshold),
+            ("first_action_floor", self.first_action_floor),
+        ] {
+            if !(0.0..=1.0).contains(&value) {
+                return Err(Error::Input(format!(
+                    "{name} must be in [0, 1], got {value}"
+                )));
+            }
         }
         if self.memory_budget_mb == 0 {
             return Err(Error::Input(
